@@ -1,0 +1,163 @@
+"""The paper's network (Fig. 2) as PyTorch modules.
+
+The trunk turns x [N,3,H,W] into g [N,Cg,H/4,W/4]; a localization layer turns g into
+f [N,2K] (normalised image coordinates, DESIGN.md); the policy turns (f, c) into four
+discrete actions, autoregressively (eq. 1).
+"""
+from __future__ import annotations
+
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+# Action space of the paper: a0..a2 in {-1,0,+1} (dx, dy, dz), a3 in {open, close}.
+HEAD_SIZES = (3, 3, 3, 2)
+STATE_SIZE = 4  # end effector x, y, z, gripper
+
+
+def conv3(cin: int, cout: int) -> nn.Conv2d:
+    return nn.Conv2d(cin, cout, 3, padding=1)
+
+
+class Trunk(nn.Module):
+    """Conv3x3(16)-ELU-Conv3x3(32)-ELU-Conv3x3(64)-ELU-MaxPool2D-Conv3x3(64)-ELU-
+    Conv3x3(128)-ELU-MaxPool2D-Conv3x3(128)-ELU-Conv3x3(128)-ELU-Dropout-Conv1x1(Cg)-Tanh."""
+
+    def __init__(self, channels: int = 1, dropout: float = 0.1):
+        super().__init__()
+        self.body = nn.Sequential(
+            conv3(3, 16), nn.ELU(), conv3(16, 32), nn.ELU(), conv3(32, 64), nn.ELU(),
+            nn.MaxPool2d(2),
+            conv3(64, 64), nn.ELU(), conv3(64, 128), nn.ELU(),
+            nn.MaxPool2d(2),
+            conv3(128, 128), nn.ELU(), conv3(128, 128), nn.ELU(),
+            nn.Dropout(dropout),
+            nn.Conv2d(128, channels, 1), nn.Tanh(),
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.body(x)
+
+
+def cell_centres(n: int) -> torch.Tensor:
+    """Coordinate of each feature-map cell centre in [0, 1] (the manifest's `unit-cell-centre`)."""
+    return (torch.arange(n, dtype=torch.float32) + 0.5) / n
+
+
+def score_map(h: int, w: int, order: str = "raster") -> torch.Tensor:
+    """Frozen preference score S [H,W]: 0.0 at the preferred-first cell, 1.0 at the last."""
+    idx = torch.arange(h * w, dtype=torch.float32)
+    rank = {
+        "raster": idx.reshape(h, w),
+        "column-major": idx.reshape(w, h).t(),
+        "reverse-raster": idx.flip(0).reshape(h, w),
+    }[order]
+    return rank / max(h * w - 1, 1)
+
+
+class Localizer(nn.Module):
+    """Spatial softmax over g with an appended prior, written as the paper describes it:
+    append the prior channels to g, 1x1 bottleneck convolution, softmax over space,
+    expected coordinates. `prior` is one of none, one-hot, coord, score."""
+
+    def __init__(self, channels: int, h: int, w: int, prior: str, order: str = "raster"):
+        super().__init__()
+        self.prior, self.order, self.h, self.w = prior, order, h, w
+        extra = {"none": 0, "one-hot": h * w, "coord": 2, "score": 0}[prior]
+        if prior == "none":
+            # Plain spatial softmax: no learnable parameters (one channel, weight 1).
+            self.register_buffer("weight", torch.ones(1, channels, 1, 1) / channels)
+            self.conv = None
+        else:
+            self.conv = nn.Conv2d(channels + extra, 1, 1)
+        if prior == "one-hot":
+            eye = torch.eye(h * w).reshape(h * w, h, w)
+            self.register_buffer("prior_maps", eye)
+        elif prior == "coord":
+            ys, xs = torch.meshgrid(cell_centres(h), cell_centres(w), indexing="ij")
+            self.register_buffer("prior_maps", torch.stack([xs, ys]))
+        if prior == "score":
+            # The score map's weight is learnt but the map itself is frozen (paper III-F);
+            # starting negative means "prefer early cells" from the first step.
+            self.register_buffer("prior_maps", score_map(h, w, order)[None])
+            self.score_weight = nn.Parameter(torch.tensor(-8.0))
+        self.register_buffer("xs", cell_centres(w))
+        self.register_buffer("ys", cell_centres(h))
+
+    def logits(self, g: torch.Tensor) -> torch.Tensor:
+        n = g.shape[0]
+        if self.conv is None:
+            return F.conv2d(g, self.weight)
+        if self.prior == "score":
+            return self.conv(g) + self.score_weight * self.prior_maps[None]
+        maps = self.prior_maps[None].expand(n, -1, -1, -1)
+        return self.conv(torch.cat([g, maps], dim=1))
+
+    def forward(self, g: torch.Tensor, return_map: bool = False):
+        n = g.shape[0]
+        z = self.logits(g).reshape(n, self.h * self.w)
+        p = torch.softmax(z, dim=1).reshape(n, self.h, self.w)
+        fx = (p.sum(dim=1) * self.xs).sum(dim=1)
+        fy = (p.sum(dim=2) * self.ys).sum(dim=1)
+        f = torch.stack([fx, fy], dim=1)
+        return (f, p) if return_map else f
+
+    def kernel_parameters(self) -> dict:
+        """The folded form DESIGN.md fixes: logits = sum_k w_k g_k + P."""
+        if self.conv is None:
+            w = self.weight.flatten()
+            return {"weights": w.tolist(), "bias": 0.0}
+        w = self.conv.weight.detach().flatten()
+        c = w.numel() - (self.h * self.w if self.prior == "one-hot" else 2 if self.prior == "coord" else 0)
+        out = {"weights": w[:c].tolist(), "bias": float(self.conv.bias.detach())}
+        if self.prior == "one-hot":
+            out["table"] = w[c:].tolist()
+        elif self.prior == "coord":
+            out["a"], out["b"] = float(w[c]), float(w[c + 1])
+        elif self.prior == "score":
+            out["score_weight"] = float(self.score_weight.detach())
+        return out
+
+
+class Policy(nn.Module):
+    """(f, c) -> FC16-ReLU-FC7-ReLU -> h; head i: (h, one-hot a_<i) -> FC8-ReLU-FC(3|2).
+
+    `forward` takes the previous actions as one concatenated one-hot vector `prev`
+    [N, 11] and returns all heads' logits [N, 11]; head i reads only the slots of the
+    heads before it, so calling it once per head while filling `prev` in is eq. (1)."""
+
+    def __init__(self, f_size: int = 2, state_size: int = STATE_SIZE):
+        super().__init__()
+        self.trunk = nn.Sequential(nn.Linear(f_size + state_size, 16), nn.ReLU(), nn.Linear(16, 7), nn.ReLU())
+        self.offsets = [sum(HEAD_SIZES[:i]) for i in range(len(HEAD_SIZES))]
+        self.heads = nn.ModuleList(
+            nn.Sequential(nn.Linear(7 + self.offsets[i], 8), nn.ReLU(), nn.Linear(8, size))
+            for i, size in enumerate(HEAD_SIZES)
+        )
+
+    def forward(self, f: torch.Tensor, c: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
+        h = self.trunk(torch.cat([f, c], dim=1))
+        outs = [head(torch.cat([h, prev[:, : self.offsets[i]]], dim=1)) for i, head in enumerate(self.heads)]
+        return torch.cat(outs, dim=1)
+
+
+class Regression(nn.Module):
+    """The Table I baselines that compute f inside the vision graph."""
+
+    def __init__(self, kind: str, channels: int, h: int, w: int):
+        super().__init__()
+        if kind == "fc":
+            self.net = nn.Sequential(nn.Flatten(), nn.Linear(channels * h * w, 1024), nn.ELU(),
+                                     nn.Linear(1024, 128), nn.ELU(), nn.Linear(128, 2))
+        elif kind == "conv":
+            c = 32
+            self.net = nn.Sequential(
+                conv3(channels, c), nn.ELU(), conv3(c, c), nn.ELU(), conv3(c, c), nn.ELU(), nn.MaxPool2d(2),
+                conv3(c, c), nn.ELU(), conv3(c, c), nn.ELU(), nn.MaxPool2d(2),
+                conv3(c, c), nn.ELU(), conv3(c, c), nn.ELU(), nn.Conv2d(c, c, 1), nn.ELU(), nn.Conv2d(c, 2, 1),
+                nn.AdaptiveAvgPool2d(1), nn.Flatten())
+        else:
+            raise ValueError(kind)
+
+    def forward(self, g: torch.Tensor) -> torch.Tensor:
+        return self.net(g)

@@ -1,0 +1,400 @@
+//! `manifest.toml`: parsed with serde into raw structs, then validated into typed specs.
+//!
+//! Enumerated fields are read as strings and checked here, so that an unknown value is
+//! reported with its dotted field name and the values that are allowed, not as a serde
+//! message about an enum.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::Deserialize;
+
+use super::BundleError;
+use crate::localize::{Order, Prior};
+
+/// The newest manifest schema this runtime understands.
+pub const SCHEMA_VERSION: u32 = 1;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RawManifest {
+    #[allow(dead_code)] // checked from the raw table before this struct is parsed
+    pub schema: u32,
+    pub name: String,
+    pub input: RawInput,
+    pub localization: RawLocalization,
+    pub actions: Option<RawActions>,
+    pub state: Option<RawState>,
+    pub golden: Option<RawGolden>,
+    #[serde(default)]
+    pub source: toml::Table,
+    pub files: BTreeMap<String, String>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RawInput {
+    pub width: u32,
+    pub height: u32,
+    pub channel_order: String,
+    pub resize: String,
+    pub mean: [f32; 3],
+    pub std: [f32; 3],
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RawLocalization {
+    pub kind: String,
+    pub method: Option<String>,
+    pub prior: Option<String>,
+    pub order: Option<String>,
+    pub coordinates: String,
+    pub channels: Option<usize>,
+    pub height: Option<usize>,
+    pub width: Option<usize>,
+    #[serde(default)]
+    pub weights: Vec<f32>,
+    #[serde(default)]
+    pub bias: f32,
+    pub table: Option<Vec<f32>>,
+    pub a: Option<f32>,
+    pub b: Option<f32>,
+    pub score_weight: Option<f32>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RawActions {
+    pub autoregressive: bool,
+    pub head: Vec<RawHead>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RawHead {
+    pub name: String,
+    pub values: Vec<i32>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RawState {
+    pub layout: Vec<String>,
+    #[serde(default)]
+    pub units: String,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RawGolden {
+    pub cases: usize,
+    pub dir: String,
+}
+
+/// Channel order of the image tensor `x`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ChannelOrder {
+    /// Red, green, blue (what PyTorch image pipelines usually feed).
+    Rgb,
+    /// Blue, green, red (OpenCV's order).
+    Bgr,
+}
+
+/// How a camera frame of another size is brought to the model's input size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Resize {
+    /// Frames must already have the model's size.
+    None,
+    /// Nearest-neighbour sampling at pixel centres (`src = floor((dst + 0.5) * scale)`).
+    Nearest,
+}
+
+/// What the vision graph expects as input.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InputSpec {
+    /// Width of `x` in pixels.
+    pub width: usize,
+    /// Height of `x` in pixels.
+    pub height: usize,
+    /// Channel order of `x`.
+    pub channel_order: ChannelOrder,
+    /// Resize rule for frames of another size.
+    pub resize: Resize,
+    /// Per-channel mean subtracted after scaling pixels to [0, 1].
+    pub mean: [f32; 3],
+    /// Per-channel divisor applied after the mean.
+    pub std: [f32; 3],
+}
+
+/// The spatial-softmax layer's learned parameters, folded into DESIGN.md's one formula.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SoftmaxSpec {
+    /// Number of channels of `g`.
+    pub channels: usize,
+    /// Feature-map height `Hg`.
+    pub height: usize,
+    /// Feature-map width `Wg`.
+    pub width: usize,
+    /// The 1×1 bottleneck weight of each channel of `g`.
+    pub weights: Vec<f32>,
+    /// The bottleneck bias; it cancels in the softmax and is kept only for reporting.
+    pub bias: f32,
+    /// The prior appended to `g`.
+    pub prior: Prior,
+    /// The preference order the bundle was trained with.
+    pub order: Order,
+}
+
+/// How the bundle turns `g` into `f`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LocalizationSpec {
+    /// Spatial softmax (with a prior) run by mial's SIMD kernel.
+    SpatialSoftmax(SoftmaxSpec),
+    /// `f` is computed inside `vision.onnx` (the FC and conv baselines of Table I).
+    Regression {
+        /// The baseline's name (`fc` or `conv`).
+        method: String,
+    },
+}
+
+/// One action head: its name and the value each class stands for.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeadSpec {
+    /// Name, such as `dx` or `gripper`.
+    pub name: String,
+    /// Value of each class, in logit order.
+    pub values: Vec<i32>,
+}
+
+/// A validated manifest.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Manifest {
+    /// The bundle's name.
+    pub name: String,
+    /// Input tensor description.
+    pub input: InputSpec,
+    /// Localization layer.
+    pub localization: LocalizationSpec,
+    /// Action heads in autoregressive order; empty for localization-only bundles.
+    pub heads: Vec<HeadSpec>,
+    /// Names of the state vector entries fed to the policy.
+    pub state_layout: Vec<String>,
+    /// Number of golden cases and the directory they live in.
+    pub golden: Option<(usize, String)>,
+    /// Where the bundle came from (free-form, reported by `inspect`).
+    pub source: toml::Table,
+    /// sha256 (hex) of every file in the bundle, by relative path.
+    pub files: BTreeMap<String, String>,
+}
+
+fn pick<T: Copy>(
+    bundle: &Path,
+    field: &'static str,
+    found: &str,
+    table: &[(&'static str, T)],
+    allowed: &'static [&'static str],
+) -> Result<T, BundleError> {
+    table
+        .iter()
+        .find(|(name, _)| *name == found)
+        .map(|(_, v)| *v)
+        .ok_or_else(|| BundleError::InvalidValue {
+            bundle: bundle.to_path_buf(),
+            field,
+            found: found.to_string(),
+            allowed,
+        })
+}
+
+fn require<T>(bundle: &Path, field: &'static str, v: Option<T>) -> Result<T, BundleError> {
+    v.ok_or_else(|| BundleError::MissingField {
+        bundle: bundle.to_path_buf(),
+        field,
+    })
+}
+
+fn invalid(bundle: &Path, field: &'static str, why: String) -> BundleError {
+    BundleError::Invalid {
+        bundle: bundle.to_path_buf(),
+        field,
+        why,
+    }
+}
+
+impl Manifest {
+    /// Parses and validates manifest text; `bundle` is only used to name errors.
+    pub fn parse(bundle: &Path, text: &str) -> Result<Manifest, BundleError> {
+        // Read the schema first so that a newer manifest is reported as such, not as
+        // whatever field this version happens to not know.
+        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| BundleError::Toml {
+            bundle: bundle.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        match table.get("schema").and_then(|v| v.as_integer()) {
+            Some(v) if v > SCHEMA_VERSION as i64 => {
+                return Err(BundleError::SchemaTooNew {
+                    bundle: bundle.to_path_buf(),
+                    found: v,
+                    supported: SCHEMA_VERSION,
+                })
+            }
+            Some(v) if v >= 1 => {}
+            _ => return Err(invalid(bundle, "schema", "must be an integer ≥ 1".into())),
+        }
+        let raw: RawManifest = toml::from_str(text).map_err(|e| BundleError::Toml {
+            bundle: bundle.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        Self::validate(bundle, raw)
+    }
+
+    fn validate(bundle: &Path, raw: RawManifest) -> Result<Manifest, BundleError> {
+        let input = &raw.input;
+        if input.width == 0 || input.height == 0 {
+            return Err(invalid(bundle, "input.width", "size must be non-zero".into()));
+        }
+        if input.std.iter().any(|s| !s.is_finite() || *s == 0.0) || input.mean.iter().any(|m| !m.is_finite()) {
+            return Err(invalid(bundle, "input.std", "mean/std must be finite, std non-zero".into()));
+        }
+        let input = InputSpec {
+            width: input.width as usize,
+            height: input.height as usize,
+            channel_order: pick(
+                bundle,
+                "input.channel_order",
+                &input.channel_order,
+                &[("rgb", ChannelOrder::Rgb), ("bgr", ChannelOrder::Bgr)],
+                &["rgb", "bgr"],
+            )?,
+            resize: pick(
+                bundle,
+                "input.resize",
+                &input.resize,
+                &[("none", Resize::None), ("nearest", Resize::Nearest)],
+                &["none", "nearest"],
+            )?,
+            mean: input.mean,
+            std: input.std,
+        };
+        let localization = Self::validate_localization(bundle, raw.localization)?;
+        let (heads, state_layout) = match raw.actions {
+            None => (Vec::new(), Vec::new()),
+            Some(actions) => {
+                if !actions.autoregressive {
+                    return Err(invalid(bundle, "actions.autoregressive", "only autoregressive policies are supported".into()));
+                }
+                if actions.head.is_empty() || actions.head.iter().any(|h| h.values.len() < 2) {
+                    return Err(invalid(bundle, "actions.head", "need at least one head, each with ≥ 2 values".into()));
+                }
+                let state = require(bundle, "state", raw.state)?;
+                let _ = state.units;
+                let heads = actions
+                    .head
+                    .into_iter()
+                    .map(|h| HeadSpec { name: h.name, values: h.values })
+                    .collect();
+                (heads, state.layout)
+            }
+        };
+        if raw.files.is_empty() {
+            return Err(invalid(bundle, "files", "lists no file".into()));
+        }
+        for (file, hash) in &raw.files {
+            if hash.len() != 64 || !hash.bytes().all(|b| b.is_ascii_hexdigit()) {
+                return Err(invalid(bundle, "files", format!("{file}: not a sha256 hex digest")));
+            }
+        }
+        Ok(Manifest {
+            name: raw.name,
+            input,
+            localization,
+            heads,
+            state_layout,
+            golden: raw.golden.map(|g| (g.cases, g.dir)),
+            source: raw.source,
+            files: raw.files,
+        })
+    }
+
+    fn validate_localization(bundle: &Path, raw: RawLocalization) -> Result<LocalizationSpec, BundleError> {
+        const KINDS: &[&str] = &["spatial-softmax", "regression"];
+        let softmax = pick(bundle, "localization.kind", &raw.kind, &[("spatial-softmax", true), ("regression", false)], KINDS)?;
+        if !softmax {
+            return Ok(LocalizationSpec::Regression {
+                method: require(bundle, "localization.method", raw.method)?,
+            });
+        }
+        if raw.coordinates != "unit-cell-centre" {
+            return Err(BundleError::InvalidValue {
+                bundle: bundle.to_path_buf(),
+                field: "localization.coordinates",
+                found: raw.coordinates,
+                allowed: &["unit-cell-centre"],
+            });
+        }
+        let channels = require(bundle, "localization.channels", raw.channels)?;
+        let height = require(bundle, "localization.height", raw.height)?;
+        let width = require(bundle, "localization.width", raw.width)?;
+        if channels == 0 || height == 0 || width == 0 {
+            return Err(invalid(bundle, "localization.channels", "channels, height and width must be non-zero".into()));
+        }
+        if raw.weights.len() != channels {
+            return Err(invalid(
+                bundle,
+                "localization.weights",
+                format!("has {} values for {channels} channels", raw.weights.len()),
+            ));
+        }
+        let prior_name = require(bundle, "localization.prior", raw.prior)?;
+        let prior = match prior_name.as_str() {
+            "none" => Prior::None,
+            "one-hot" => {
+                let table = require(bundle, "localization.table", raw.table)?;
+                if table.len() != height * width {
+                    return Err(invalid(
+                        bundle,
+                        "localization.table",
+                        format!("has {} values for a {height}×{width} map", table.len()),
+                    ));
+                }
+                Prior::OneHot(table)
+            }
+            "coord" => Prior::Coord {
+                a: require(bundle, "localization.a", raw.a)?,
+                b: require(bundle, "localization.b", raw.b)?,
+            },
+            "score" => Prior::Score {
+                weight: require(bundle, "localization.score_weight", raw.score_weight)?,
+            },
+            other => {
+                return Err(BundleError::InvalidValue {
+                    bundle: bundle.to_path_buf(),
+                    field: "localization.prior",
+                    found: other.to_string(),
+                    allowed: Prior::NAMES,
+                })
+            }
+        };
+        let order_name = raw.order.unwrap_or_else(|| "raster".into());
+        let order = Order::from_name(&order_name).ok_or_else(|| BundleError::InvalidValue {
+            bundle: bundle.to_path_buf(),
+            field: "localization.order",
+            found: order_name,
+            allowed: Order::NAMES,
+        })?;
+        let finite = raw.weights.iter().chain(prior.parameters()).all(|v| v.is_finite());
+        if !finite {
+            return Err(invalid(bundle, "localization.weights", "parameters must be finite".into()));
+        }
+        Ok(LocalizationSpec::SpatialSoftmax(SoftmaxSpec {
+            channels,
+            height,
+            width,
+            weights: raw.weights,
+            bias: raw.bias,
+            prior,
+            order,
+        }))
+    }
+}

@@ -1,0 +1,104 @@
+//! `mial inspect BUNDLE`: what a bundle contains, verified, with its golden parity.
+
+use std::io::Write;
+use std::path::Path;
+
+use tract_onnx::prelude::*;
+
+use super::CliError;
+use crate::bundle::{Bundle, LocalizationSpec};
+use crate::golden::{self, TOLERANCE};
+use crate::graph::Graph;
+use crate::localize::{Kernel, Prior};
+
+fn facts(g: &Graph) -> (Vec<String>, Vec<String>) {
+    let m = g.model();
+    let show = |outlets: &[OutletId]| -> Vec<String> {
+        outlets
+            .iter()
+            .map(|o| {
+                let name = m.outlet_label(*o).unwrap_or(&m.node(o.node).name);
+                let fact = m.outlet_fact(*o).map(|f| format!("{f:?}")).unwrap_or_default();
+                format!("{name}: {fact}")
+            })
+            .collect()
+    };
+    (show(m.input_outlets().unwrap_or(&[])), show(m.output_outlets().unwrap_or(&[])))
+}
+
+/// Prints the report for `dir` (human text, or one JSON object with `json`).
+pub fn run(dir: &Path, json: bool, out: &mut impl Write) -> Result<(), CliError> {
+    let kernel = Kernel::detect()?;
+    let bundle = Bundle::open(dir)?;
+    let parity = golden::check(dir, kernel)?;
+    let m = &bundle.manifest;
+    let graphs: Vec<&Graph> = [Some(&bundle.vision), bundle.localize.as_ref(), bundle.policy.as_ref()].into_iter().flatten().collect();
+    if json {
+        let doc = serde_json::json!({
+            "bundle": dir.display().to_string(),
+            "name": m.name,
+            "input": { "width": m.input.width, "height": m.input.height },
+            "localization": localization_json(&m.localization),
+            "heads": m.heads.iter().map(|h| serde_json::json!({"name": h.name, "values": h.values})).collect::<Vec<_>>(),
+            "state_layout": m.state_layout,
+            "graphs": graphs.iter().map(|g| { let (i, o) = facts(g); serde_json::json!({"file": g.file(), "nodes": g.model().nodes().len(), "inputs": i, "outputs": o}) }).collect::<Vec<_>>(),
+            "files": m.files,
+            "checksums": "ok",
+            "kernel": kernel.name(),
+            "parity": parity,
+            "tolerance": TOLERANCE,
+            "parity_ok": parity.passes(),
+        });
+        writeln!(out, "{doc}")?;
+        return Ok(());
+    }
+    writeln!(out, "bundle    {} ({})", m.name, dir.display())?;
+    for (k, v) in &m.source {
+        writeln!(out, "source    {k} = {v}")?;
+    }
+    writeln!(out, "input     x: f32 [1, 3, {}, {}], {:?}, resize {:?}, mean {:?}, std {:?}", m.input.height, m.input.width, m.input.channel_order, m.input.resize, m.input.mean, m.input.std)?;
+    match &m.localization {
+        LocalizationSpec::SpatialSoftmax(s) => {
+            writeln!(out, "localize  spatial softmax on {}×{} cells, {} channel(s), weights {:?}", s.height, s.width, s.channels, s.weights)?;
+            let prior = match &s.prior {
+                Prior::None => "none".to_string(),
+                Prior::OneHot(t) => format!("one-hot ({} learned cell values)", t.len()),
+                Prior::Coord { a, b } => format!("coord (a = {a}, b = {b})"),
+                Prior::Score { weight } => format!("score (weight {weight}, order {})", s.order.name()),
+            };
+            writeln!(out, "          prior {prior}; kernel {}", kernel.name())?;
+        }
+        LocalizationSpec::Regression { method } => writeln!(out, "localize  regression inside vision.onnx ({method})")?,
+    }
+    for h in &m.heads {
+        writeln!(out, "action    {} ∈ {:?}", h.name, h.values)?;
+    }
+    if !m.state_layout.is_empty() {
+        writeln!(out, "state     c = {:?}", m.state_layout)?;
+    }
+    for g in &graphs {
+        let (i, o) = facts(g);
+        writeln!(out, "graph     {} ({} nodes after optimisation)", g.file(), g.model().nodes().len())?;
+        writeln!(out, "            in  {}", i.join(", "))?;
+        writeln!(out, "            out {}", o.join(", "))?;
+    }
+    writeln!(out, "checksums {} files, all sha256 match", m.files.len())?;
+    let d = &parity.max_diff;
+    writeln!(
+        out,
+        "parity    {} golden case(s): max |Δx| {:.1e}, |Δg| {:.1e}, |Δf| {:.1e}, |Δlogits| {:.1e}, kernel vs localize.onnx {:.1e}, actions equal {}/{} → {}",
+        parity.cases, d.x, d.g, d.f, d.logits, parity.kernel_vs_graph, parity.actions_equal, parity.cases,
+        if parity.passes() { "OK" } else { "FAIL" }
+    )?;
+    Ok(())
+}
+
+fn localization_json(l: &LocalizationSpec) -> serde_json::Value {
+    match l {
+        LocalizationSpec::SpatialSoftmax(s) => serde_json::json!({
+            "kind": "spatial-softmax", "prior": s.prior.name(), "order": s.order.name(),
+            "channels": s.channels, "height": s.height, "width": s.width, "weights": s.weights,
+        }),
+        LocalizationSpec::Regression { method } => serde_json::json!({ "kind": "regression", "method": method }),
+    }
+}

@@ -1,0 +1,41 @@
+//! The subcommands behind `src/main.rs`, as library functions that write to a `Write`.
+
+pub mod infer;
+pub mod inspect;
+
+/// Any error a subcommand reports; `main` prints it and exits non-zero.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum CliError {
+    /// A bundle failed to load or verify.
+    #[error(transparent)]
+    Bundle(#[from] crate::bundle::BundleError),
+    /// The golden parity run failed to run.
+    #[error(transparent)]
+    Parity(#[from] crate::golden::ParityError),
+    /// The localization kernel cannot be chosen.
+    #[error(transparent)]
+    Kernel(#[from] crate::localize::KernelError),
+    /// The step failed.
+    #[error(transparent)]
+    Step(#[from] crate::engine::StepError),
+    /// An image could not be read or written.
+    #[error("{path}: {source}")]
+    Image {
+        /// The image file.
+        path: std::path::PathBuf,
+        /// The decoder's error.
+        source: image::ImageError,
+    },
+    /// A command-line value is invalid.
+    #[error("{flag}: {why}")]
+    Usage {
+        /// The flag at fault.
+        flag: &'static str,
+        /// What is wrong.
+        why: String,
+    },
+    /// Writing the output failed.
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+}

@@ -1,0 +1,173 @@
+//! One frame through the whole model path: preprocess → vision (tract) → SIMD localizer
+//! → autoregressive policy (tract), with per-stage timings. Every buffer is allocated in
+//! [`Engine::new`]; a step reuses them.
+
+use std::time::{Duration, Instant};
+
+use tract_onnx::prelude::TractError;
+
+use crate::bundle::{Bundle, LocalizationSpec, Manifest};
+use crate::graph::Graph;
+use crate::localize::{FeatureMapSize, Kernel, Localizer};
+use crate::policy::{Actions, Logits, Policy, PolicyError, Sampling};
+use crate::preprocess::{FrameSize, Preprocess};
+
+/// Errors of one step; none of them moves the arm.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum StepError {
+    /// The frame cannot be turned into the model's input.
+    #[error(transparent)]
+    Frame(#[from] FrameSize),
+    /// tract failed while running `vision.onnx`.
+    #[error("vision.onnx failed: {0:#}")]
+    Vision(TractError),
+    /// `vision.onnx` produced a feature map of the wrong size or with non-finite values.
+    #[error(transparent)]
+    FeatureMap(#[from] FeatureMapSize),
+    /// The localization is not finite (a NaN feature map).
+    #[error("localization produced a non-finite keypoint")]
+    NonFinite,
+    /// The policy failed.
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
+}
+
+/// Wall time of each stage of the last step.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Timings {
+    /// Frame → `x`.
+    pub preprocess: Duration,
+    /// `vision.onnx`.
+    pub vision: Duration,
+    /// SIMD localizer (zero for regression bundles, whose f comes out of the vision graph).
+    pub localize: Duration,
+    /// All policy calls.
+    pub policy: Duration,
+}
+
+impl Timings {
+    /// Sum of the stages.
+    pub fn total(&self) -> Duration {
+        self.preprocess + self.vision + self.localize + self.policy
+    }
+}
+
+/// What one step produced.
+#[derive(Debug, Clone)]
+pub struct StepOutput {
+    /// Keypoint f in unit image coordinates (x right, y down).
+    pub f: [f32; 2],
+    /// Sampled actions, in head order (empty for localization-only bundles).
+    pub actions: Actions,
+    /// Stage timings.
+    pub timings: Timings,
+}
+
+/// The model path of one bundle.
+#[derive(Debug)]
+pub struct Engine {
+    manifest: Manifest,
+    preprocess: Preprocess,
+    vision: Graph,
+    localizer: Option<Localizer>,
+    policy: Option<Policy>,
+    g: Vec<f32>,
+    logits: Logits,
+}
+
+impl Engine {
+    /// Builds the path for a loaded bundle with the given localizer kernel and sampling.
+    pub fn new(bundle: Bundle, kernel: Kernel, sampling: Sampling) -> Engine {
+        let Bundle { manifest, vision, policy, .. } = bundle;
+        let localizer = match &manifest.localization {
+            LocalizationSpec::SpatialSoftmax(s) => Some(Localizer::from_spec(s, kernel)),
+            LocalizationSpec::Regression { .. } => None,
+        };
+        let g_len = localizer.as_ref().map_or(0, |l| l.grid().cells() * match &manifest.localization {
+            LocalizationSpec::SpatialSoftmax(s) => s.channels,
+            LocalizationSpec::Regression { .. } => 0,
+        });
+        let policy = policy.map(|graph| Policy::new(graph, &manifest.heads, manifest.state_layout.len(), sampling));
+        Engine {
+            preprocess: Preprocess::new(&manifest.input),
+            manifest,
+            vision,
+            localizer,
+            policy,
+            g: vec![0.0; g_len],
+            logits: Logits::new(),
+        }
+    }
+
+    /// The bundle's manifest.
+    pub fn manifest(&self) -> &Manifest {
+        &self.manifest
+    }
+
+    /// The localizer (spatial-softmax bundles).
+    pub fn localizer_mut(&mut self) -> Option<&mut Localizer> {
+        self.localizer.as_mut()
+    }
+
+    /// The localizer (spatial-softmax bundles).
+    pub fn localizer(&self) -> Option<&Localizer> {
+        self.localizer.as_ref()
+    }
+
+    /// The policy (bundles with actions).
+    pub fn policy_mut(&mut self) -> Option<&mut Policy> {
+        self.policy.as_mut()
+    }
+
+    /// The preprocessed input of the last step (or the one being prepared).
+    pub fn input(&mut self) -> &[f32] {
+        self.vision.input_mut(0)
+    }
+
+    /// g of the last step.
+    pub fn feature_map(&self) -> &[f32] {
+        &self.g
+    }
+
+    /// Raw logits of the last step's heads, flat in head order.
+    pub fn logits(&self) -> &[f32] {
+        &self.logits
+    }
+
+    /// Runs one RGB8 frame with robot state `state` through the model path.
+    pub fn step(&mut self, rgb: &[u8], width: usize, height: usize, state: &[f32]) -> Result<StepOutput, StepError> {
+        let t0 = Instant::now();
+        self.preprocess.run(rgb, width, height, self.vision.input_mut(0))?;
+        let t1 = Instant::now();
+        let out = self.vision.run().map_err(StepError::Vision)?;
+        let first = crate::graph::f32_values(&out[0]).map_err(StepError::Vision)?;
+        let t2 = Instant::now();
+        let f = match &mut self.localizer {
+            Some(loc) => {
+                if first.len() != self.g.len() {
+                    return Err(FeatureMapSize { expected: self.g.len(), got: first.len() }.into());
+                }
+                self.g.copy_from_slice(first);
+                let (x, y) = loc.locate(&self.g)?;
+                [x, y]
+            }
+            None => [first[0], first[1]],
+        };
+        drop(out);
+        if !f.iter().all(|v| v.is_finite()) {
+            return Err(StepError::NonFinite);
+        }
+        let t3 = Instant::now();
+        let actions = match &mut self.policy {
+            Some(p) => p.act(f, state, &mut self.logits)?,
+            None => Actions::new(),
+        };
+        let t4 = Instant::now();
+        Ok(StepOutput {
+            f,
+            actions,
+            timings: Timings { preprocess: t1 - t0, vision: t2 - t1, localize: t3 - t2, policy: t4 - t3 },
+        })
+    }
+}

@@ -1,0 +1,185 @@
+//! Golden pairs written by PyTorch at export time, and the parity check that runs them
+//! through mial's real path (preprocess → vision → SIMD localizer → policy).
+
+use std::path::Path;
+
+use crate::bundle::{read_file, Bundle, BundleError, Manifest};
+use crate::engine::{Engine, StepError};
+use crate::localize::Kernel;
+use crate::policy::Sampling;
+
+/// Tolerances of the parity check, per stage, as max absolute difference.
+///
+/// Measured on the committed bundles (x86_64, AVX-512): |Δx| 1.2e-7, |Δg| ≤ 1.8e-6,
+/// |Δf| ≤ 1.2e-7, |Δlogits| ≤ 1.5e-5. The bounds leave about 10× margin for other CPUs and
+/// tract's other kernels while staying far below any real error:
+/// `x` is one f32 rounding of `p·scale + offset` against PyTorch's `(p/255 − mean)/std`;
+/// `g` differs because tract and PyTorch sum the 3×3 convolutions in different orders
+/// (a layout or weight mistake moves g by ~1e-1); `f` is in unit image coordinates, where
+/// 1e-5 is 0.001 px on a 120 px image; `logits` are small MLP outputs.
+pub const TOLERANCE: Tolerance = Tolerance { x: 1e-6, g: 2e-5, f: 1e-5, logits: 1e-4 };
+
+/// Maximum absolute differences allowed (or measured) per stage.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct Tolerance {
+    /// Preprocessed input.
+    pub x: f32,
+    /// Feature map.
+    pub g: f32,
+    /// Keypoint.
+    pub f: f32,
+    /// Policy logits.
+    pub logits: f32,
+}
+
+/// One golden case.
+#[derive(Debug, Clone)]
+pub struct GoldenCase {
+    /// RGB8 pixels of `image.png`.
+    pub rgb: Vec<u8>,
+    /// Image width.
+    pub width: usize,
+    /// Image height.
+    pub height: usize,
+    /// PyTorch's preprocessed input.
+    pub x: Vec<f32>,
+    /// PyTorch's g (spatial-softmax bundles).
+    pub g: Option<Vec<f32>>,
+    /// PyTorch's f.
+    pub f: Vec<f32>,
+    /// Robot state fed to the policy.
+    pub state: Option<Vec<f32>>,
+    /// PyTorch's logits of every head under greedy feedback.
+    pub logits: Option<Vec<f32>>,
+    /// PyTorch's greedy actions (class indices).
+    pub actions: Option<Vec<i64>>,
+}
+
+fn npy<T: npyz::Deserialize>(bundle: &Path, file: &str) -> Result<Vec<T>, BundleError> {
+    let bytes = read_file(bundle, file)?;
+    let bad = |why: String| BundleError::Golden { bundle: bundle.to_path_buf(), file: file.to_string(), why };
+    let npy = npyz::NpyFile::new(&bytes[..]).map_err(|e| bad(e.to_string()))?;
+    npy.into_vec::<T>().map_err(|e| bad(e.to_string()))
+}
+
+fn optional<T: npyz::Deserialize>(bundle: &Path, file: &str, m: &Manifest) -> Result<Option<Vec<T>>, BundleError> {
+    if m.files.contains_key(file) {
+        npy(bundle, file).map(Some)
+    } else {
+        Ok(None)
+    }
+}
+
+/// Loads every golden case the manifest lists.
+pub fn load_cases(bundle: &Path, m: &Manifest) -> Result<Vec<GoldenCase>, BundleError> {
+    let Some((cases, dir)) = &m.golden else { return Ok(Vec::new()) };
+    (0..*cases)
+        .map(|i| {
+            let case = format!("{dir}/{i:02}");
+            let png = format!("{case}/image.png");
+            let img = image::load_from_memory(&read_file(bundle, &png)?)
+                .map_err(|e| BundleError::Golden { bundle: bundle.to_path_buf(), file: png.clone(), why: e.to_string() })?
+                .to_rgb8();
+            Ok(GoldenCase {
+                width: img.width() as usize,
+                height: img.height() as usize,
+                rgb: img.into_raw(),
+                x: npy(bundle, &format!("{case}/x.npy"))?,
+                g: optional(bundle, &format!("{case}/g.npy"), m)?,
+                f: npy(bundle, &format!("{case}/f.npy"))?,
+                state: optional(bundle, &format!("{case}/state.npy"), m)?,
+                logits: optional(bundle, &format!("{case}/logits.npy"), m)?,
+                actions: optional(bundle, &format!("{case}/actions.npy"), m)?,
+            })
+        })
+        .collect()
+}
+
+/// What a parity run measured.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct Parity {
+    /// Golden cases run.
+    pub cases: usize,
+    /// Largest difference per stage over all cases.
+    pub max_diff: Tolerance,
+    /// Largest |f_kernel − f_localize.onnx| (tract running the reference graph).
+    pub kernel_vs_graph: f32,
+    /// Cases whose sampled actions all equal PyTorch's.
+    pub actions_equal: usize,
+}
+
+impl Parity {
+    /// Whether every figure is within [`TOLERANCE`] and every action matched.
+    pub fn passes(&self) -> bool {
+        let (m, t) = (&self.max_diff, &TOLERANCE);
+        self.cases > 0
+            && m.x <= t.x
+            && m.g <= t.g
+            && m.f <= t.f
+            && self.kernel_vs_graph <= t.f
+            && m.logits <= t.logits
+            && self.actions_equal == self.cases
+    }
+}
+
+/// Errors of a parity run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ParityError {
+    /// The bundle or its golden files are bad.
+    #[error(transparent)]
+    Bundle(#[from] BundleError),
+    /// The runtime failed on a golden case.
+    #[error("golden case {case}: {source}")]
+    Step {
+        /// Case index.
+        case: usize,
+        /// The step's error.
+        source: StepError,
+    },
+    /// localize.onnx failed.
+    #[error("localize.onnx failed: {0:#}")]
+    Graph(tract_onnx::prelude::TractError),
+}
+
+fn max_abs(a: &[f32], b: &[f32]) -> f32 {
+    if a.len() != b.len() {
+        return f32::INFINITY;
+    }
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+}
+
+/// Runs every golden case of the bundle in `dir` through the runtime with `kernel`.
+pub fn check(dir: &Path, kernel: Kernel) -> Result<Parity, ParityError> {
+    let mut bundle = Bundle::open(dir)?;
+    let cases = load_cases(dir, &bundle.manifest)?;
+    let mut localize_graph = bundle.localize.take();
+    let mut engine = Engine::new(bundle, kernel, Sampling::Greedy);
+    let mut p = Parity { cases: cases.len(), ..Parity::default() };
+    for (i, case) in cases.iter().enumerate() {
+        let state = case.state.clone().unwrap_or_default();
+        let out = engine
+            .step(&case.rgb, case.width, case.height, &state)
+            .map_err(|source| ParityError::Step { case: i, source })?;
+        let d = &mut p.max_diff;
+        d.x = d.x.max(max_abs(engine.input(), &case.x));
+        if let Some(g) = &case.g {
+            d.g = d.g.max(max_abs(engine.feature_map(), g));
+        }
+        d.f = d.f.max(max_abs(&out.f, &case.f));
+        if let Some(logits) = &case.logits {
+            d.logits = d.logits.max(max_abs(engine.logits(), logits));
+        }
+        let ours: Vec<i64> = out.actions.iter().map(|a| a.index as i64).collect();
+        if case.actions.as_deref().is_none_or(|a| a == ours.as_slice()) {
+            p.actions_equal += 1;
+        }
+        if let Some(graph) = &mut localize_graph {
+            graph.input_mut(0).copy_from_slice(engine.feature_map());
+            let res = graph.run().map_err(ParityError::Graph)?;
+            let f_graph = crate::graph::f32_values(&res[0]).map_err(ParityError::Graph)?;
+            p.kernel_vs_graph = p.kernel_vs_graph.max(max_abs(&out.f, f_graph));
+        }
+    }
+    Ok(p)
+}

@@ -1,0 +1,163 @@
+//! One ONNX graph loaded by tract at concrete shapes, with its reusable run state.
+//!
+//! The graph is optimised once, at load; the same [`TypedSimpleState`] serves every call
+//! (no per-call `spawn`), and the input tensors are owned here and refilled in place.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use tract_onnx::prelude::*;
+use tract_onnx::tract_hir::infer::Factoid;
+
+use crate::bundle::BundleError;
+
+/// What the contract says a graph's inputs and outputs are: names and shapes, all f32.
+pub struct GraphSpec<'a> {
+    file: &'a str,
+    inputs: &'a [(&'a str, &'a [usize])],
+    outputs: &'a [(&'a str, &'a [usize])],
+}
+
+impl<'a> GraphSpec<'a> {
+    /// A spec for `file` with the given (name, shape) inputs and outputs.
+    pub fn new(file: &'a str, inputs: &'a [(&'a str, &'a [usize])], outputs: &'a [(&'a str, &'a [usize])]) -> Self {
+        GraphSpec { file, inputs, outputs }
+    }
+}
+
+/// A loaded graph. Not `Clone`: each owner runs its own state.
+pub struct Graph {
+    file: String,
+    plan: Arc<TypedRunnableModel>,
+    state: TypedSimpleState,
+    inputs: Vec<Arc<Tensor>>,
+}
+
+impl std::fmt::Debug for Graph {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Graph").field("file", &self.file).finish()
+    }
+}
+
+fn describe(shape: &[usize]) -> String {
+    format!("f32 {shape:?}")
+}
+
+impl Graph {
+    /// Loads `bundle/spec.file`, checks it against `spec`, optimises it.
+    pub fn load(bundle: &Path, spec: &GraphSpec<'_>) -> Result<Graph, BundleError> {
+        let file = spec.file.to_string();
+        let onnx_err = |source: TractError| BundleError::Onnx { bundle: bundle.to_path_buf(), file: file.clone(), source };
+        let path = bundle.join(spec.file);
+        if !path.is_file() {
+            return Err(BundleError::MissingFile { bundle: bundle.to_path_buf(), file });
+        }
+        let mut model = tract_onnx::onnx().model_for_path(&path).map_err(onnx_err)?;
+        let name_err = |role, index, expected: &str, got: Option<&str>| BundleError::Name {
+            bundle: bundle.to_path_buf(),
+            file: spec.file.to_string(),
+            role,
+            index,
+            expected: expected.to_string(),
+            got: got.unwrap_or("<absent>").to_string(),
+        };
+        let shape_err = |role, name: &str, expected: String, got: String| BundleError::Shape {
+            bundle: bundle.to_path_buf(),
+            file: spec.file.to_string(),
+            role,
+            name: name.to_string(),
+            expected,
+            got,
+        };
+
+        let inputs = model.input_outlets().map_err(onnx_err)?.to_vec();
+        for index in 0..inputs.len().max(spec.inputs.len()) {
+            let got = inputs.get(index).map(|o| model.node(o.node).name.as_str());
+            let expected = spec.inputs.get(index).map(|(n, _)| *n);
+            if got != expected {
+                return Err(name_err("input", index, expected.unwrap_or("<nothing>"), got));
+            }
+        }
+        for (index, (name, shape)) in spec.inputs.iter().enumerate() {
+            let fact = model.input_fact(index).map_err(onnx_err)?;
+            if let Some(dt) = fact.datum_type.concretize() {
+                if dt != f32::datum_type() {
+                    return Err(shape_err("input", name, describe(shape), format!("{dt:?}")));
+                }
+            }
+            // Exported graphs declare their input shapes; a graph traced at another size than
+            // the manifest's is refused here rather than producing a feature map of the wrong size.
+            if let Ok(Some(declared)) = fact.shape.as_concrete_finite() {
+                if declared.as_slice() != *shape {
+                    return Err(shape_err("input", name, describe(shape), describe(&declared)));
+                }
+            }
+            model.set_input_fact(index, f32::fact(*shape).into()).map_err(onnx_err)?;
+        }
+        let outputs = model.output_outlets().map_err(onnx_err)?.to_vec();
+        for index in 0..outputs.len().max(spec.outputs.len()) {
+            let got = outputs.get(index).map(|o| model.outlet_label(*o).unwrap_or(&model.node(o.node).name));
+            let expected = spec.outputs.get(index).map(|(n, _)| *n);
+            if got != expected {
+                return Err(name_err("output", index, expected.unwrap_or("<nothing>"), got));
+            }
+        }
+        let typed = model.into_optimized().map_err(onnx_err)?;
+        for (index, (name, shape)) in spec.outputs.iter().enumerate() {
+            let fact = typed.output_fact(index).map_err(onnx_err)?;
+            if fact.rank() != shape.len() {
+                return Err(shape_err("output rank", name, shape.len().to_string(), fact.rank().to_string()));
+            }
+            if fact.datum_type != f32::datum_type() {
+                return Err(shape_err("output", name, describe(shape), format!("{:?}", fact.datum_type)));
+            }
+            match fact.shape.as_concrete() {
+                Some(got) if got == *shape => {}
+                got => return Err(shape_err("output", name, describe(shape), format!("{got:?}"))),
+            }
+        }
+        let plan = typed.into_runnable().map_err(onnx_err)?;
+        let state = TypedSimpleState::new(&plan).map_err(onnx_err)?;
+        let inputs = spec
+            .inputs
+            .iter()
+            .map(|(_, shape)| Tensor::zero::<f32>(shape).map(Arc::new))
+            .collect::<TractResult<Vec<_>>>()
+            .map_err(onnx_err)?;
+        Ok(Graph { file: spec.file.to_string(), plan, state, inputs })
+    }
+
+    /// The graph's file name inside its bundle.
+    pub fn file(&self) -> &str {
+        &self.file
+    }
+
+    /// The typed, optimised model (for `inspect`).
+    pub fn model(&self) -> &TypedModel {
+        self.plan.model()
+    }
+
+    /// Input `index` as a mutable slice, to be filled before [`Graph::run`].
+    pub fn input_mut(&mut self, index: usize) -> &mut [f32] {
+        let slot = &mut self.inputs[index];
+        if Arc::get_mut(slot).is_none() {
+            // tract still holds the previous call's input: detach rather than race it.
+            *slot = Arc::new(slot.as_ref().clone());
+        }
+        Arc::get_mut(slot)
+            .and_then(|t| t.to_plain_array_view_mut::<f32>().ok())
+            .and_then(|v| v.into_slice())
+            .expect("inputs are f32 tensors owned by this graph")
+    }
+
+    /// Runs the graph on the current inputs and returns its outputs.
+    pub fn run(&mut self) -> TractResult<TVec<TValue>> {
+        let inputs: TVec<TValue> = self.inputs.iter().map(|t| TValue::from_const(Arc::clone(t))).collect();
+        self.state.run(inputs)
+    }
+}
+
+/// The values of an f32 output tensor.
+pub fn f32_values(v: &Tensor) -> TractResult<&[f32]> {
+    v.try_as_plain_ram()?.as_slice::<f32>()
+}
