@@ -84,9 +84,12 @@ impl Engine {
             LocalizationSpec::SpatialSoftmax(s) => Some(Localizer::from_spec(s, kernel)),
             LocalizationSpec::Regression { .. } => None,
         };
-        let g_len = localizer.as_ref().map_or(0, |l| l.grid().cells() * match &manifest.localization {
-            LocalizationSpec::SpatialSoftmax(s) => s.channels,
-            LocalizationSpec::Regression { .. } => 0,
+        let g_len = localizer.as_ref().map_or(0, |l| {
+            l.grid().cells()
+                * match &manifest.localization {
+                    LocalizationSpec::SpatialSoftmax(s) => s.channels,
+                    LocalizationSpec::Regression { .. } => 0,
+                }
         });
         let policy = policy.map(|graph| Policy::new(graph, &manifest.heads, manifest.state_layout.len(), sampling));
         Engine {

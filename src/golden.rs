@@ -78,7 +78,11 @@ pub fn load_cases(bundle: &Path, m: &Manifest) -> Result<Vec<GoldenCase>, Bundle
             let case = format!("{dir}/{i:02}");
             let png = format!("{case}/image.png");
             let img = image::load_from_memory(&read_file(bundle, &png)?)
-                .map_err(|e| BundleError::Golden { bundle: bundle.to_path_buf(), file: png.clone(), why: e.to_string() })?
+                .map_err(|e| BundleError::Golden {
+                    bundle: bundle.to_path_buf(),
+                    file: png.clone(),
+                    why: e.to_string(),
+                })?
                 .to_rgb8();
             Ok(GoldenCase {
                 width: img.width() as usize,

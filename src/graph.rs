@@ -47,7 +47,8 @@ impl Graph {
     /// Loads `bundle/spec.file`, checks it against `spec`, optimises it.
     pub fn load(bundle: &Path, spec: &GraphSpec<'_>) -> Result<Graph, BundleError> {
         let file = spec.file.to_string();
-        let onnx_err = |source: TractError| BundleError::Onnx { bundle: bundle.to_path_buf(), file: file.clone(), source };
+        let onnx_err =
+            |source: TractError| BundleError::Onnx { bundle: bundle.to_path_buf(), file: file.clone(), source };
         let path = bundle.join(spec.file);
         if !path.is_file() {
             return Err(BundleError::MissingFile { bundle: bundle.to_path_buf(), file });

@@ -195,31 +195,20 @@ fn pick<T: Copy>(
     table: &[(&'static str, T)],
     allowed: &'static [&'static str],
 ) -> Result<T, BundleError> {
-    table
-        .iter()
-        .find(|(name, _)| *name == found)
-        .map(|(_, v)| *v)
-        .ok_or_else(|| BundleError::InvalidValue {
-            bundle: bundle.to_path_buf(),
-            field,
-            found: found.to_string(),
-            allowed,
-        })
-}
-
-fn require<T>(bundle: &Path, field: &'static str, v: Option<T>) -> Result<T, BundleError> {
-    v.ok_or_else(|| BundleError::MissingField {
+    table.iter().find(|(name, _)| *name == found).map(|(_, v)| *v).ok_or_else(|| BundleError::InvalidValue {
         bundle: bundle.to_path_buf(),
         field,
+        found: found.to_string(),
+        allowed,
     })
 }
 
+fn require<T>(bundle: &Path, field: &'static str, v: Option<T>) -> Result<T, BundleError> {
+    v.ok_or_else(|| BundleError::MissingField { bundle: bundle.to_path_buf(), field })
+}
+
 fn invalid(bundle: &Path, field: &'static str, why: String) -> BundleError {
-    BundleError::Invalid {
-        bundle: bundle.to_path_buf(),
-        field,
-        why,
-    }
+    BundleError::Invalid { bundle: bundle.to_path_buf(), field, why }
 }
 
 impl Manifest {
@@ -227,10 +216,9 @@ impl Manifest {
     pub fn parse(bundle: &Path, text: &str) -> Result<Manifest, BundleError> {
         // Read the schema first so that a newer manifest is reported as such, not as
         // whatever field this version happens to not know.
-        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| BundleError::Toml {
-            bundle: bundle.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        let table: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| BundleError::Toml { bundle: bundle.to_path_buf(), message: e.to_string() })?;
         match table.get("schema").and_then(|v| v.as_integer()) {
             Some(v) if v > SCHEMA_VERSION as i64 => {
                 return Err(BundleError::SchemaTooNew {
@@ -242,10 +230,8 @@ impl Manifest {
             Some(v) if v >= 1 => {}
             _ => return Err(invalid(bundle, "schema", "must be an integer ≥ 1".into())),
         }
-        let raw: RawManifest = toml::from_str(text).map_err(|e| BundleError::Toml {
-            bundle: bundle.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        let raw: RawManifest = toml::from_str(text)
+            .map_err(|e| BundleError::Toml { bundle: bundle.to_path_buf(), message: e.to_string() })?;
         Self::validate(bundle, raw)
     }
 
@@ -282,18 +268,18 @@ impl Manifest {
             None => (Vec::new(), Vec::new()),
             Some(actions) => {
                 if !actions.autoregressive {
-                    return Err(invalid(bundle, "actions.autoregressive", "only autoregressive policies are supported".into()));
+                    return Err(invalid(
+                        bundle,
+                        "actions.autoregressive",
+                        "only autoregressive policies are supported".into(),
+                    ));
                 }
                 if actions.head.is_empty() || actions.head.iter().any(|h| h.values.len() < 2) {
                     return Err(invalid(bundle, "actions.head", "need at least one head, each with ≥ 2 values".into()));
                 }
                 let state = require(bundle, "state", raw.state)?;
                 let _ = state.units;
-                let heads = actions
-                    .head
-                    .into_iter()
-                    .map(|h| HeadSpec { name: h.name, values: h.values })
-                    .collect();
+                let heads = actions.head.into_iter().map(|h| HeadSpec { name: h.name, values: h.values }).collect();
                 (heads, state.layout)
             }
         };
@@ -319,11 +305,10 @@ impl Manifest {
 
     fn validate_localization(bundle: &Path, raw: RawLocalization) -> Result<LocalizationSpec, BundleError> {
         const KINDS: &[&str] = &["spatial-softmax", "regression"];
-        let softmax = pick(bundle, "localization.kind", &raw.kind, &[("spatial-softmax", true), ("regression", false)], KINDS)?;
+        let softmax =
+            pick(bundle, "localization.kind", &raw.kind, &[("spatial-softmax", true), ("regression", false)], KINDS)?;
         if !softmax {
-            return Ok(LocalizationSpec::Regression {
-                method: require(bundle, "localization.method", raw.method)?,
-            });
+            return Ok(LocalizationSpec::Regression { method: require(bundle, "localization.method", raw.method)? });
         }
         if raw.coordinates != "unit-cell-centre" {
             return Err(BundleError::InvalidValue {
@@ -364,9 +349,7 @@ impl Manifest {
                 a: require(bundle, "localization.a", raw.a)?,
                 b: require(bundle, "localization.b", raw.b)?,
             },
-            "score" => Prior::Score {
-                weight: require(bundle, "localization.score_weight", raw.score_weight)?,
-            },
+            "score" => Prior::Score { weight: require(bundle, "localization.score_weight", raw.score_weight)? },
             other => {
                 return Err(BundleError::InvalidValue {
                     bundle: bundle.to_path_buf(),

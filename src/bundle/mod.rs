@@ -206,10 +206,8 @@ impl Manifest {
     /// Reads and validates `DIR/manifest.toml` without touching any other file.
     pub fn load(dir: &Path) -> Result<Manifest, BundleError> {
         let bytes = read_file(dir, "manifest.toml")?;
-        let text = String::from_utf8(bytes).map_err(|_| BundleError::Toml {
-            bundle: dir.to_path_buf(),
-            message: "not UTF-8".into(),
-        })?;
+        let text = String::from_utf8(bytes)
+            .map_err(|_| BundleError::Toml { bundle: dir.to_path_buf(), message: "not UTF-8".into() })?;
         Manifest::parse(dir, &text)
     }
 
@@ -259,7 +257,11 @@ impl Bundle {
                 let vision = Graph::load(dir, &GraphSpec::new("vision.onnx", &[("x", &x_shape)], &[("g", &g_shape)]))?;
                 let localize = Graph::load(
                     dir,
-                    &GraphSpec::new("localize.onnx", &[("g", &g_shape)], &[("f", &[1, 2]), ("heat", &[1, s.height, s.width])]),
+                    &GraphSpec::new(
+                        "localize.onnx",
+                        &[("g", &g_shape)],
+                        &[("f", &[1, 2]), ("heat", &[1, s.height, s.width])],
+                    ),
                 )?;
                 (vision, Some(localize))
             }

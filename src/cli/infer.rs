@@ -36,7 +36,10 @@ pub fn run(dir: &Path, image: &Path, opts: &InferOptions, out: &mut impl Write) 
     let layout = bundle.manifest.state_layout.clone();
     let state = opts.state.clone().unwrap_or_else(|| vec![0.0; layout.len()]);
     if state.len() != layout.len() {
-        return Err(CliError::Usage { flag: "--state", why: format!("has {} values; this bundle's state is {:?}", state.len(), layout) });
+        return Err(CliError::Usage {
+            flag: "--state",
+            why: format!("has {} values; this bundle's state is {:?}", state.len(), layout),
+        });
     }
     let sampling = match opts.temperature {
         Some(t) if t > 0.0 && t.is_finite() => Sampling::temperature(t, opts.seed),
@@ -45,7 +48,9 @@ pub fn run(dir: &Path, image: &Path, opts: &InferOptions, out: &mut impl Write) 
     };
     let mut engine = Engine::new(bundle, kernel, sampling);
     if let Some(order) = opts.order {
-        let loc = engine.localizer_mut().ok_or(CliError::Usage { flag: "--order", why: "this bundle has no spatial-softmax layer".into() })?;
+        let loc = engine
+            .localizer_mut()
+            .ok_or(CliError::Usage { flag: "--order", why: "this bundle has no spatial-softmax layer".into() })?;
         loc.set_order(order).map_err(|e| CliError::Usage { flag: "--order", why: e.to_string() })?;
     }
     // One untimed step first: tract's first run pays for lazy initialisation.
@@ -54,7 +59,9 @@ pub fn run(dir: &Path, image: &Path, opts: &InferOptions, out: &mut impl Write) 
     let (px, py) = (step.f[0] * w as f32, step.f[1] * h as f32);
     let heads = &engine.manifest().heads;
     if let Some(path) = &opts.heatmap {
-        let loc = engine.localizer().ok_or(CliError::Usage { flag: "--heatmap", why: "regression bundles have no feature map".into() })?;
+        let loc = engine
+            .localizer()
+            .ok_or(CliError::Usage { flag: "--heatmap", why: "regression bundles have no feature map".into() })?;
         let grid = loc.grid();
         heatmap::write(path, img.as_raw(), w, h, step.f, engine.feature_map(), loc.heat(), grid.height, grid.width)
             .map_err(|source| CliError::Image { path: path.clone(), source })?;
@@ -86,7 +93,12 @@ pub fn run(dir: &Path, image: &Path, opts: &InferOptions, out: &mut impl Write) 
     writeln!(
         out,
         "timings   preprocess {:.3} ms, vision {:.3} ms, localize {:.4} ms ({}), policy {:.3} ms, total {:.3} ms",
-        ms(t.preprocess), ms(t.vision), ms(t.localize), kernel.name(), ms(t.policy), ms(t.total())
+        ms(t.preprocess),
+        ms(t.vision),
+        ms(t.localize),
+        kernel.name(),
+        ms(t.policy),
+        ms(t.total())
     )?;
     if let Some(path) = &opts.heatmap {
         writeln!(out, "heatmap   {}", path.display())?;

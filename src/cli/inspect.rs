@@ -32,7 +32,8 @@ pub fn run(dir: &Path, json: bool, out: &mut impl Write) -> Result<(), CliError>
     let bundle = Bundle::open(dir)?;
     let parity = golden::check(dir, kernel)?;
     let m = &bundle.manifest;
-    let graphs: Vec<&Graph> = [Some(&bundle.vision), bundle.localize.as_ref(), bundle.policy.as_ref()].into_iter().flatten().collect();
+    let graphs: Vec<&Graph> =
+        [Some(&bundle.vision), bundle.localize.as_ref(), bundle.policy.as_ref()].into_iter().flatten().collect();
     if json {
         let doc = serde_json::json!({
             "bundle": dir.display().to_string(),
@@ -56,10 +57,18 @@ pub fn run(dir: &Path, json: bool, out: &mut impl Write) -> Result<(), CliError>
     for (k, v) in &m.source {
         writeln!(out, "source    {k} = {v}")?;
     }
-    writeln!(out, "input     x: f32 [1, 3, {}, {}], {:?}, resize {:?}, mean {:?}, std {:?}", m.input.height, m.input.width, m.input.channel_order, m.input.resize, m.input.mean, m.input.std)?;
+    writeln!(
+        out,
+        "input     x: f32 [1, 3, {}, {}], {:?}, resize {:?}, mean {:?}, std {:?}",
+        m.input.height, m.input.width, m.input.channel_order, m.input.resize, m.input.mean, m.input.std
+    )?;
     match &m.localization {
         LocalizationSpec::SpatialSoftmax(s) => {
-            writeln!(out, "localize  spatial softmax on {}×{} cells, {} channel(s), weights {:?}", s.height, s.width, s.channels, s.weights)?;
+            writeln!(
+                out,
+                "localize  spatial softmax on {}×{} cells, {} channel(s), weights {:?}",
+                s.height, s.width, s.channels, s.weights
+            )?;
             let prior = match &s.prior {
                 Prior::None => "none".to_string(),
                 Prior::OneHot(t) => format!("one-hot ({} learned cell values)", t.len()),

@@ -11,10 +11,10 @@
 //! chosen once ([`Kernel::detect`]), and `MIAL_LOCALIZE_KERNEL=scalar|avx2|avx512|neon`
 //! forces one.
 
-pub mod reference;
-mod vector;
 #[cfg(target_arch = "aarch64")]
 mod aarch64_neon;
+pub mod reference;
+mod vector;
 #[cfg(target_arch = "x86_64")]
 mod x86_avx2;
 #[cfg(target_arch = "x86_64")]
@@ -312,7 +312,15 @@ pub struct Localizer {
 
 impl Localizer {
     /// A localizer for `channels` feature channels on an h×w map.
-    pub fn new(channels: usize, height: usize, width: usize, weights: Vec<f32>, prior: Prior, order: Order, kernel: Kernel) -> Localizer {
+    pub fn new(
+        channels: usize,
+        height: usize,
+        width: usize,
+        weights: Vec<f32>,
+        prior: Prior,
+        order: Order,
+        kernel: Kernel,
+    ) -> Localizer {
         assert_eq!(weights.len(), channels, "one bottleneck weight per channel");
         let grid = Grid::new(height, width);
         let tables = CellTables::new(&grid, &prior, order);
@@ -322,7 +330,15 @@ impl Localizer {
 
     /// From a bundle's localization spec.
     pub fn from_spec(spec: &crate::bundle::SoftmaxSpec, kernel: Kernel) -> Localizer {
-        Localizer::new(spec.channels, spec.height, spec.width, spec.weights.clone(), spec.prior.clone(), spec.order, kernel)
+        Localizer::new(
+            spec.channels,
+            spec.height,
+            spec.width,
+            spec.weights.clone(),
+            spec.prior.clone(),
+            spec.order,
+            kernel,
+        )
     }
 
     /// Changes the score map's preference order (rebuilds P; not for the frame path).

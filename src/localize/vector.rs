@@ -120,7 +120,7 @@ unsafe fn exp<V: F32Vec>(x: V) -> V {
         p = p.mul_add(r, V::splat(8.333_452e-3));
         p = p.mul_add(r, V::splat(4.166_579_6e-2));
         p = p.mul_add(r, V::splat(1.666_666_5e-1));
-        p = p.mul_add(r, V::splat(5.000_000_1e-1));
+        p = p.mul_add(r, V::splat(0.5));
         let y = p.mul_add(r.mul(r), r).add(V::splat(1.0));
         y.mul(n.pow2i())
     }

@@ -1,0 +1,70 @@
+//! The binary as a user runs it.
+
+use std::process::Command;
+
+fn mial() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_mial"))
+}
+
+fn model(name: &str) -> String {
+    crate::util::model(name).display().to_string()
+}
+
+#[test]
+fn inspect_reports_parity_ok_and_the_forced_scalar_kernel() {
+    let out = mial().args(["inspect", &model("parity-score")]).env("MIAL_LOCALIZE_KERNEL", "scalar").output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(text.contains("kernel scalar"), "{text}");
+    assert!(text.contains("→ OK"), "{text}");
+    assert!(text.contains("score (weight -8, order raster)"), "{text}");
+}
+
+#[test]
+fn an_unknown_kernel_name_is_an_error() {
+    let out = mial().args(["inspect", &model("parity-score")]).env("MIAL_LOCALIZE_KERNEL", "sse9").output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("MIAL_LOCALIZE_KERNEL"));
+}
+
+#[test]
+fn infer_json_reports_pixels_actions_and_timings_and_writes_the_heatmap() {
+    let tmp = tempfile::tempdir().unwrap();
+    let fig = tmp.path().join("fig.png");
+    let image = format!("{}/golden/00/image.png", model("parity-score"));
+    let out = mial()
+        .args(["infer", &model("parity-score"), &image, "--state", "-3,4,5,0", "--json", "--heatmap"])
+        .arg(&fig)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let golden_f: Vec<f32> =
+        npyz::NpyFile::new(&std::fs::read(format!("{}/golden/00/f.npy", model("parity-score"))).unwrap()[..])
+            .unwrap()
+            .into_vec()
+            .unwrap();
+    let px = v["keypoint_px"][0].as_f64().unwrap() as f32;
+    assert!((px - golden_f[0] * 48.0).abs() < 1e-3, "{px}");
+    assert_eq!(v["actions"].as_array().unwrap().len(), 4);
+    assert!(v["timings_ms"]["vision"].as_f64().unwrap() > 0.0);
+    let img = image::open(&fig).unwrap();
+    assert_eq!(img.height(), 32 * 7); // scaled up ×7 to be readable, three panels wide
+    assert!(img.width() > 3 * 48 * 7);
+}
+
+#[test]
+fn infer_refuses_a_state_of_the_wrong_length_naming_the_flag() {
+    let image = format!("{}/golden/00/image.png", model("parity-score"));
+    let out = mial().args(["infer", &model("parity-score"), &image, "--state", "1,2"]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--state") && err.contains("[\"x\", \"y\", \"z\", \"gripper\"]"), "{err}");
+}
+
+#[test]
+fn infer_on_a_missing_image_names_it() {
+    let out = mial().args(["infer", &model("parity-score"), "/nonexistent/frame.png"]).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/frame.png"));
+}

@@ -1,0 +1,10 @@
+//! One integration-test binary, a module per area (see STYLE.md).
+
+mod util;
+
+mod bundle_errors;
+mod cli;
+mod localize_kernels;
+mod parity;
+mod policy;
+mod preprocess;
