@@ -32,3 +32,4 @@ pub mod heatmap;
 pub mod localize;
 pub mod policy;
 pub mod preprocess;
+pub mod synth;

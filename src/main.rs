@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use mial::cli::{self, infer::InferOptions, CliError};
 use mial::localize::Order;
+use mial::synth::{Renderer, SceneSpec, Split};
 
 /// mial runs multi-instance-aware imitation-learning policies (a CNN, a spatial softmax
 /// with a score map, an autoregressive MLP) exported from PyTorch to ONNX, with tract.
@@ -57,6 +58,72 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Time the model path on this machine: p50/p99 per stage over RUNS steps of a golden case.
+    ///
+    /// Example: mial bench models/paper-score-120 --runs 200
+    Bench {
+        /// Bundle directory.
+        bundle: PathBuf,
+        /// Timed steps (a tenth more run first as warm-up).
+        #[arg(long, default_value_t = 100)]
+        runs: usize,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Render synthetic data sets (mial owns all synthetic data; the trainer reads what it writes).
+    #[command(subcommand)]
+    Synth(SynthCommand),
+    /// Evaluate a bundle through the runtime on freshly rendered data.
+    #[command(subcommand)]
+    Eval(EvalCommand),
+}
+
+#[derive(Subcommand)]
+enum SynthCommand {
+    /// Apple/distractor emoji scenes of the paper's Table I: images.npy, labels.npy, apples.npy, meta.json.
+    ///
+    /// train: 1–2 apples, 0–2 distractors, never in the bottom-right quadrant.
+    /// test: 1–3 apples, 0–2 distractors, anywhere. Scene i depends only on (seed, i).
+    Localization {
+        /// train or test.
+        #[arg(long, value_parser = ["train", "test"])]
+        split: String,
+        /// Number of scenes.
+        #[arg(long)]
+        n: usize,
+        /// Stream seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// Image side in pixels (a multiple of 4; sprites are 3/16 of it).
+        #[arg(long, default_value_t = 64)]
+        size: u32,
+    },
+}
+
+#[derive(Subcommand)]
+enum EvalCommand {
+    /// Localization accuracy (hit: |dx| < 8 px and |dy| < 8 px) on N fresh test scenes.
+    Localization {
+        /// Bundle directory.
+        #[arg(long)]
+        bundle: PathBuf,
+        /// Number of test scenes.
+        #[arg(long, default_value_t = 4096)]
+        n: usize,
+        /// Test-stream seed (use seeds the training data did not).
+        #[arg(long, default_value_t = 1000)]
+        seed: u64,
+        /// Only scenes with exactly K apples (3: the paper's Fig. 7 generalisation).
+        #[arg(long, value_name = "K")]
+        apples: Option<usize>,
+        /// Print one JSON object (accuracy as a fraction).
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn parse_order(s: &str) -> Result<Order, String> {
@@ -71,6 +138,38 @@ fn run(args: Args) -> Result<(), CliError> {
         Command::Infer { bundle, image, state, json, heatmap, order, temperature, seed } => {
             let opts = InferOptions { state, json, heatmap, order, temperature, seed };
             cli::infer::run(&bundle, &image, &opts, &mut out)
+        }
+        Command::Bench { bundle, runs, json } => cli::bench::run(&bundle, runs, json, &mut out),
+        Command::Synth(SynthCommand::Localization { split, n, seed, out: dir, size }) => {
+            if size < 16 || size % 4 != 0 {
+                return Err(CliError::Usage {
+                    flag: "--size",
+                    why: format!("{size} is not a multiple of 4 of at least 16"),
+                });
+            }
+            let split = if split == "train" { Split::Train } else { Split::Test };
+            let renderer = Renderer::new(SceneSpec { size, sprite: size * 3 / 16, grid: size / 4 });
+            mial::synth::write::dataset(&renderer, split, n, seed, &dir, &mut std::io::stderr())?;
+            writeln!(out, "wrote {n} {} scenes to {}", split.name(), dir.display())?;
+            Ok(())
+        }
+        Command::Eval(EvalCommand::Localization { bundle, n, seed, apples, json }) => {
+            let r = cli::eval::localization(&bundle, n, seed, apples, &mut std::io::stderr())?;
+            if json {
+                writeln!(out, "{}", serde_json::to_string(&r).expect("report serialises"))?;
+            } else {
+                writeln!(
+                    out,
+                    "{}: accuracy {:.2} % over {} scenes (seed {}), mean error {:.2} px, median {:.2} ms/scene",
+                    r.bundle,
+                    r.accuracy * 100.0,
+                    r.n,
+                    r.seed,
+                    r.mean_px_error,
+                    r.median_ms
+                )?;
+            }
+            Ok(())
         }
     }?;
     out.flush()?;

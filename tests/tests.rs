@@ -8,3 +8,4 @@ mod localize_kernels;
 mod parity;
 mod policy;
 mod preprocess;
+mod synth;

@@ -1,5 +1,7 @@
 //! The subcommands behind `src/main.rs`, as library functions that write to a `Write`.
 
+pub mod bench;
+pub mod eval;
 pub mod infer;
 pub mod inspect;
 

@@ -1,0 +1,151 @@
+"""Train one Table I method on scenes rendered by `mial synth localization`, export a bundle.
+
+    python -m mial_train.train_localization --method score --data DATA/train --n-train 32 \
+        --val DATA/val --out models/loc-score-n32
+
+Methods (paper §III, Table I): fc, conv (regression baselines computing f inside
+vision.onnx), softmax (plain spatial softmax), onehot, coord, score (the proposed one).
+All share the Fig. 2 trunk, Adam, and an MSE position loss on f (unit image coordinates).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from .bundle import write_bundle
+from .model import Localizer, Regression, Trunk
+
+MEAN, STD = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
+PRIORS = {"softmax": "none", "onehot": "one-hot", "coord": "coord", "score": "score"}
+# Sharpness of the softmax over tanh-bounded g: the plain spatial softmax has no learnable
+# parameter, so its 1x1 weight is fixed at this value; the other priors start from it.
+SHARPNESS = 10.0
+
+
+class Net(nn.Module):
+    def __init__(self, method: str, size: int):
+        super().__init__()
+        self.trunk = Trunk(1)
+        hg = size // 4
+        if method in ("fc", "conv"):
+            self.loc = None
+            self.reg = Regression(method, 1, hg, hg)
+        else:
+            self.reg = None
+            self.loc = Localizer(1, hg, hg, PRIORS[method])
+            with torch.no_grad():
+                if self.loc.conv is None:
+                    self.loc.weight.fill_(SHARPNESS)
+                else:
+                    self.loc.conv.weight.zero_()
+                    self.loc.conv.weight[0, 0] = SHARPNESS
+                    self.loc.conv.bias.zero_()
+                if PRIORS[method] == "score":
+                    self.loc.score_weight.fill_(0.0)
+
+    def forward(self, x):
+        g = self.trunk(x)
+        return self.reg(g) if self.loc is None else self.loc(g)
+
+
+class Vision(nn.Module):
+    """What vision.onnx computes: the trunk, and for regression methods the head too."""
+
+    def __init__(self, net: Net):
+        super().__init__()
+        self.net = net
+
+    def forward(self, x):
+        g = self.net.trunk(x)
+        return g if self.net.reg is None else self.net.reg(g)
+
+
+def load(data: Path, n: int | None = None):
+    images = np.load(data / "images.npy", mmap_mode="r")
+    labels = np.load(data / "labels.npy")
+    meta = json.loads((data / "meta.json").read_text())
+    n = len(images) if n is None else n
+    if n > len(images):
+        sys.exit(f"{data}: has {len(images)} scenes, asked for {n}")
+    x = (np.asarray(images[:n], np.float32) / 255.0 - np.asarray(MEAN, np.float32)) / np.asarray(STD, np.float32)
+    x = torch.from_numpy(np.ascontiguousarray(x.transpose(0, 3, 1, 2)))
+    y = torch.from_numpy(labels[:n] / meta["size"]).float()
+    return x, y, np.asarray(images[:n]), meta
+
+
+def accuracy(net: Net, x, y, size: int) -> float:
+    net.eval()
+    with torch.no_grad():
+        f = torch.cat([net(x[i:i + 256]) for i in range(0, len(x), 256)])
+    d = (f - y).abs() * size
+    net.train()
+    return float(((d[:, 0] < 8) & (d[:, 1] < 8)).float().mean())
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--method", required=True, choices=["fc", "conv", "softmax", "onehot", "coord", "score"])
+    ap.add_argument("--data", type=Path, required=True, help="training scenes (mial synth --split train)")
+    ap.add_argument("--n-train", type=int, required=True)
+    ap.add_argument("--val", type=Path, help="test scenes for the progress log (mial synth --split test)")
+    ap.add_argument("--steps", type=int, default=1500)
+    ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--lr-loc", type=float, default=5e-2, help="Adam lr of the localization layer's few parameters")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=True)
+    ap.add_argument("--out", type=Path, required=True)
+    a = ap.parse_args(argv)
+    torch.manual_seed(a.seed)
+    torch.set_num_threads(a.threads)
+    x, y, raw, meta = load(a.data, a.n_train)
+    size = meta["size"]
+    val = load(a.val, 512) if a.val else None
+    net = Net(a.method, size)
+    loc_params = list(net.loc.parameters()) if net.loc is not None else []
+    loc_ids = {id(p) for p in loc_params}
+    groups = [{"params": [p for p in net.parameters() if id(p) not in loc_ids], "lr": a.lr}]
+    if loc_params:
+        groups.append({"params": loc_params, "lr": a.lr_loc})
+    opt = torch.optim.Adam(groups)
+    gen = torch.Generator().manual_seed(a.seed)
+    t0 = time.time()
+    for step in range(1, a.steps + 1):
+        idx = torch.randint(0, len(x), (min(a.batch, len(x)),), generator=gen)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=a.bf16):
+            f = net(x[idx])
+        loss = ((f.float() - y[idx]) ** 2).sum(dim=1).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if step % 100 == 0 or step == a.steps:
+            msg = f"[{a.method} n={a.n_train}] step {step}/{a.steps} loss {loss.item():.5f} {time.time() - t0:.0f}s"
+            if val is not None and (step % 500 == 0 or step == a.steps):
+                msg += f" val-acc {accuracy(net, val[0], val[1], size) * 100:.1f}%"
+            print(msg, flush=True)
+    net.eval()
+    rng = np.random.default_rng(a.seed)
+    pick = rng.choice(len(raw), size=min(3, len(raw)), replace=False)
+    golden = [np.ascontiguousarray(raw[i]) for i in pick]
+    write_bundle(
+        a.out, name=a.out.name, vision=Vision(net).eval(), loc=net.loc, policy=None, input_hw=(size, size),
+        mean=MEAN, std=STD, golden_images=golden, golden_states=[None] * len(golden),
+        regression=a.method if a.method in ("fc", "conv") else None,
+        source={"command": "python -m mial_train.train_localization " + " ".join(argv or sys.argv[1:]),
+                "data_seed": meta["seed"], "n_train": a.n_train, "method": a.method, "steps": a.steps,
+                "sprite": meta["sprite"], "trained": True, "seconds": round(time.time() - t0),
+                "torch": torch.__version__})
+    print(f"wrote {a.out} in {time.time() - t0:.0f}s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

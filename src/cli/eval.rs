@@ -1,0 +1,120 @@
+//! `mial eval localization`: accuracy of a bundle on freshly rendered test scenes, through
+//! the real runtime path (tract + SIMD localizer, or the in-graph regression).
+
+use std::io::Write;
+use std::path::Path;
+use std::time::Duration;
+
+use super::CliError;
+use crate::bundle::Bundle;
+use crate::engine::Engine;
+use crate::localize::Kernel;
+use crate::policy::Sampling;
+use crate::synth::{Renderer, SceneSpec, Split};
+
+/// The paper's hit criterion: both axes within 8 px.
+pub const HIT_PX: f32 = 8.0;
+
+/// What an evaluation measured.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct LocalizationReport {
+    /// Bundle directory.
+    pub bundle: String,
+    /// Scenes evaluated.
+    pub n: usize,
+    /// Test-stream seed.
+    pub seed: u64,
+    /// Forced apple count, if any.
+    pub apples: Option<usize>,
+    /// Fraction of hits.
+    pub accuracy: f64,
+    /// Mean Euclidean error in pixels.
+    pub mean_px_error: f64,
+    /// Median time of one scene through the model path (ms), with all cores busy evaluating.
+    pub median_ms: f64,
+}
+
+/// Renders `n` test scenes of `seed` and scores the bundle in `dir` on them.
+pub fn localization(
+    dir: &Path,
+    n: usize,
+    seed: u64,
+    apples: Option<usize>,
+    progress: &mut dyn Write,
+) -> Result<LocalizationReport, CliError> {
+    if n == 0 {
+        return Err(CliError::Usage { flag: "--n", why: "must be at least 1".into() });
+    }
+    if apples.is_some_and(|k| !(1..=3).contains(&k)) {
+        return Err(CliError::Usage { flag: "--apples", why: "must be 1, 2 or 3".into() });
+    }
+    let bundle = Bundle::open(dir)?;
+    let input = bundle.manifest.input.clone();
+    if input.width != input.height {
+        return Err(CliError::Usage {
+            flag: "--bundle",
+            why: "localization scenes are square; this bundle is not".into(),
+        });
+    }
+    let size = input.width as u32;
+    // The sprite size the bundle was trained on travels in its provenance.
+    let sprite = bundle.manifest.source.get("sprite").and_then(|v| v.as_integer()).map_or(size * 3 / 16, |v| v as u32);
+    let spec = SceneSpec { size, sprite, grid: size / 4 };
+    let renderer = Renderer::new(spec);
+    drop(bundle);
+    let kernel = Kernel::detect()?;
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(n);
+    // Each thread owns an engine and a contiguous slice of the scene indices; results are
+    // per-scene, so the report does not depend on the thread count.
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let results: Vec<Result<Vec<(f32, f32, Duration)>, CliError>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..threads)
+            .map(|t| {
+                let (renderer, done) = (&renderer, &done);
+                scope.spawn(move || -> Result<Vec<(f32, f32, Duration)>, CliError> {
+                    let mut engine = Engine::new(Bundle::open(dir)?, kernel, Sampling::Greedy);
+                    let (lo, hi) = (n * t / threads, n * (t + 1) / threads);
+                    let mut out = Vec::with_capacity(hi - lo);
+                    for i in lo..hi {
+                        let scene = renderer.scene(Split::Test, seed, i as u64, apples);
+                        let step = engine.step(&scene.rgb, size as usize, size as usize, &[])?;
+                        let (dx, dy) =
+                            (step.f[0] * size as f32 - scene.label[0], step.f[1] * size as f32 - scene.label[1]);
+                        out.push((dx, dy, step.timings.total()));
+                        done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    }
+                    Ok(out)
+                })
+            })
+            .collect();
+        while handles.iter().any(|h| !h.is_finished()) {
+            let d = done.load(std::sync::atomic::Ordering::Relaxed);
+            let _ = write!(progress, "\reval {}: {d}/{n}", dir.display());
+            std::thread::sleep(Duration::from_millis(200));
+        }
+        handles.into_iter().map(|h| h.join().expect("eval thread panicked")).collect()
+    });
+    let (mut hits, mut err_sum) = (0usize, 0.0f64);
+    let mut times = Vec::with_capacity(n);
+    for r in results {
+        for (dx, dy, t) in r? {
+            if dx.abs() < HIT_PX && dy.abs() < HIT_PX {
+                hits += 1;
+            }
+            err_sum += f64::from((dx * dx + dy * dy).sqrt());
+            times.push(t);
+        }
+    }
+    write!(progress, "\reval {}: {n}/{n}", dir.display())?;
+    writeln!(progress)?;
+    times.sort();
+    Ok(LocalizationReport {
+        bundle: dir.display().to_string(),
+        n,
+        seed,
+        apples,
+        accuracy: hits as f64 / n as f64,
+        mean_px_error: err_sum / n as f64,
+        median_ms: times[n / 2].as_secs_f64() * 1e3,
+    })
+}

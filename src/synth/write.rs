@@ -1,0 +1,61 @@
+//! The data contract with the trainer: `images.npy` (uint8 NHWC), `labels.npy` (f32 N×2,
+//! pixels), `apples.npy` (uint8 N) and `meta.json` (split, seed, geometry).
+
+use std::fs::File;
+use std::io::{self, BufWriter, Write};
+use std::path::Path;
+
+use npyz::WriterBuilder;
+
+use super::{Renderer, Split};
+
+fn npy<T: npyz::AutoSerialize + npyz::Serialize>(
+    path: &Path,
+    shape: &[u64],
+    data: impl IntoIterator<Item = T>,
+) -> io::Result<()> {
+    let file = BufWriter::new(File::create(path)?);
+    let mut w = npyz::WriteOptions::new().default_dtype().shape(shape).writer(file).begin_nd()?;
+    for v in data {
+        w.push(&v)?;
+    }
+    w.finish()
+}
+
+/// Renders scenes `0..n` of `seed` and writes them to `out`, reporting progress on `progress`.
+pub fn dataset(
+    renderer: &Renderer,
+    split: Split,
+    n: usize,
+    seed: u64,
+    out: &Path,
+    progress: &mut dyn Write,
+) -> io::Result<()> {
+    std::fs::create_dir_all(out)?;
+    let spec = renderer.spec();
+    let side = spec.size as usize;
+    let mut pixels = Vec::with_capacity(n * side * side * 3);
+    let mut labels = Vec::with_capacity(n * 2);
+    let mut apples = Vec::with_capacity(n);
+    for i in 0..n {
+        let scene = renderer.scene(split, seed, i as u64, None);
+        pixels.extend_from_slice(&scene.rgb);
+        labels.extend_from_slice(&scene.label);
+        apples.push(scene.apples as u8);
+        if i % 256 == 0 || i + 1 == n {
+            write!(progress, "\rsynth {}: {}/{n}", split.name(), i + 1)?;
+        }
+    }
+    writeln!(progress)?;
+    let (n64, s64) = (n as u64, side as u64);
+    npy(&out.join("images.npy"), &[n64, s64, s64, 3], pixels)?;
+    npy(&out.join("labels.npy"), &[n64, 2], labels)?;
+    npy(&out.join("apples.npy"), &[n64], apples)?;
+    let meta = serde_json::json!({
+        "task": "localization", "split": split.name(), "n": n, "seed": seed,
+        "size": spec.size, "sprite": spec.sprite, "grid": spec.grid,
+        "label": "centre (x, y) in pixels of the first apple in raster order of grid cells",
+        "generator": concat!("mial ", env!("CARGO_PKG_VERSION")),
+    });
+    std::fs::write(out.join("meta.json"), serde_json::to_string_pretty(&meta)? + "\n")
+}
