@@ -12,6 +12,9 @@ use crate::localize::Kernel;
 use crate::policy::Sampling;
 use crate::synth::{Renderer, SceneSpec, Split};
 
+/// (dx, dy) in pixels and the model-path time of one scene.
+type SceneError = (f32, f32, Duration);
+
 /// The paper's hit criterion: both axes within 8 px.
 pub const HIT_PX: f32 = 8.0;
 
@@ -67,11 +70,11 @@ pub fn localization(
     // Each thread owns an engine and a contiguous slice of the scene indices; results are
     // per-scene, so the report does not depend on the thread count.
     let done = std::sync::atomic::AtomicUsize::new(0);
-    let results: Vec<Result<Vec<(f32, f32, Duration)>, CliError>> = std::thread::scope(|scope| {
+    let results: Vec<Result<Vec<SceneError>, CliError>> = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..threads)
             .map(|t| {
                 let (renderer, done) = (&renderer, &done);
-                scope.spawn(move || -> Result<Vec<(f32, f32, Duration)>, CliError> {
+                scope.spawn(move || -> Result<Vec<SceneError>, CliError> {
                     let mut engine = Engine::new(Bundle::open(dir)?, kernel, Sampling::Greedy);
                     let (lo, hi) = (n * t / threads, n * (t + 1) / threads);
                     let mut out = Vec::with_capacity(hi - lo);
