@@ -95,7 +95,7 @@ fn the_label_is_the_first_apple_in_raster_order_of_feature_map_cells() {
         blobs.sort_by(|a, b| (a.1, a.0).partial_cmp(&(b.1, b.0)).unwrap());
         let first_for_sure = |a: &(f32, f32), b: &(f32, f32)| {
             let ((ar0, ar1), (br0, br1)) = (span(a.1), span(b.1));
-            let ((ac0, ac1), (bc0, bc1)) = (span(a.0), span(b.0));
+            let ((_, ac1), (bc0, _)) = (span(a.0), span(b.0));
             ar1 < br0 || (ar0 == ar1 && br0 == br1 && ar0 == br0 && ac1 < bc0)
         };
         let Some(first) = blobs.iter().find(|a| blobs.iter().all(|b| std::ptr::eq(*a, b) || first_for_sure(a, b)))
