@@ -101,6 +101,9 @@ enum SynthCommand {
         /// Image side in pixels (a multiple of 4; sprites are 3/16 of it).
         #[arg(long, default_value_t = 64)]
         size: u32,
+        /// Also write the first K scenes as scene-NNNN.png.
+        #[arg(long, value_name = "K", default_value_t = 0)]
+        png: usize,
     },
 }
 
@@ -140,7 +143,7 @@ fn run(args: Args) -> Result<(), CliError> {
             cli::infer::run(&bundle, &image, &opts, &mut out)
         }
         Command::Bench { bundle, runs, json } => cli::bench::run(&bundle, runs, json, &mut out),
-        Command::Synth(SynthCommand::Localization { split, n, seed, out: dir, size }) => {
+        Command::Synth(SynthCommand::Localization { split, n, seed, out: dir, size, png }) => {
             if size < 16 || size % 4 != 0 {
                 return Err(CliError::Usage {
                     flag: "--size",
@@ -149,7 +152,7 @@ fn run(args: Args) -> Result<(), CliError> {
             }
             let split = if split == "train" { Split::Train } else { Split::Test };
             let renderer = Renderer::new(SceneSpec { size, sprite: size * 3 / 16, grid: size / 4 });
-            mial::synth::write::dataset(&renderer, split, n, seed, &dir, &mut std::io::stderr())?;
+            mial::synth::write::dataset(&renderer, split, n, seed, &dir, png, &mut std::io::stderr())?;
             writeln!(out, "wrote {n} {} scenes to {}", split.name(), dir.display())?;
             Ok(())
         }

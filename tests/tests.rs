@@ -4,6 +4,7 @@ mod util;
 
 mod bundle_errors;
 mod cli;
+mod eval;
 mod localize_kernels;
 mod parity;
 mod policy;

@@ -22,13 +22,15 @@ fn npy<T: npyz::AutoSerialize + npyz::Serialize>(
     w.finish()
 }
 
-/// Renders scenes `0..n` of `seed` and writes them to `out`, reporting progress on `progress`.
+/// Renders scenes `0..n` of `seed` and writes them to `out` (the first `pngs` also as
+/// `scene-NNNN.png`, to look at or feed to `mial infer`), reporting progress on `progress`.
 pub fn dataset(
     renderer: &Renderer,
     split: Split,
     n: usize,
     seed: u64,
     out: &Path,
+    pngs: usize,
     progress: &mut dyn Write,
 ) -> io::Result<()> {
     std::fs::create_dir_all(out)?;
@@ -42,6 +44,13 @@ pub fn dataset(
         pixels.extend_from_slice(&scene.rgb);
         labels.extend_from_slice(&scene.label);
         apples.push(scene.apples as u8);
+        if i < pngs {
+            let side = side as u32;
+            image::RgbImage::from_raw(side, side, scene.rgb.clone())
+                .expect("scene buffer is side × side × 3")
+                .save(out.join(format!("scene-{i:04}.png")))
+                .map_err(io::Error::other)?;
+        }
         if i % 256 == 0 || i + 1 == n {
             write!(progress, "\rsynth {}: {}/{n}", split.name(), i + 1)?;
         }

@@ -132,6 +132,12 @@ def main(argv=None) -> int:
                 msg += f" val-acc {accuracy(net, val[0], val[1], size) * 100:.1f}%"
             print(msg, flush=True)
     net.eval()
+    extra = {}
+    if val is not None:
+        # PyTorch's own score on the first scenes of the val stream: `cargo test` checks that
+        # `mial eval` on the same stream agrees, through tract and the SIMD localizer.
+        extra = {"val_accuracy": accuracy(net, val[0], val[1], size), "val_n": len(val[0]), "val_seed": val[3]["seed"]}
+        net.eval()
     rng = np.random.default_rng(a.seed)
     pick = rng.choice(len(raw), size=min(3, len(raw)), replace=False)
     golden = [np.ascontiguousarray(raw[i]) for i in pick]
@@ -142,7 +148,7 @@ def main(argv=None) -> int:
         source={"command": "python -m mial_train.train_localization " + " ".join(argv or sys.argv[1:]),
                 "data_seed": meta["seed"], "n_train": a.n_train, "method": a.method, "steps": a.steps,
                 "sprite": meta["sprite"], "trained": True, "seconds": round(time.time() - t0),
-                "torch": torch.__version__})
+                "torch": torch.__version__, **extra})
     print(f"wrote {a.out} in {time.time() - t0:.0f}s")
     return 0
 

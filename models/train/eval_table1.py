@@ -1,0 +1,55 @@
+"""Fill Table I from `mial eval localization` runs on several test seeds.
+
+    python models/train/eval_table1.py [--n 4096] [--seeds 1000 1001 1002] > table1.md
+
+Runs ./target/release/mial for every models/loc-METHOD-nN bundle and prints a markdown table
+of mean ± standard deviation over the seeds beside the paper's numbers; the raw JSON lines
+go to models/train/table1-eval.jsonl.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+from pathlib import Path
+
+METHODS = [("fc", "FC layers", "55.71", "5.96"), ("conv", "Conv layers", "84.5", "13.04"),
+           ("softmax", "Spatial softmax", "25.17", "23"), ("onehot", "+ one-hot position", "99.51", "71.31"),
+           ("coord", "+ 2D coordinate map", "100", "91.5"), ("score", "+ raster score map (proposed)", "100", "99.39")]
+SIZES = [4096, 32, 8]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n", type=int, default=4096)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1000, 1001, 1002])
+    ap.add_argument("--mial", default="./target/release/mial")
+    a = ap.parse_args()
+    raw = open("models/train/table1-eval.jsonl", "w")
+    cell = {}
+    for method, *_ in METHODS:
+        for n in SIZES:
+            bundle = Path(f"models/loc-{method}-n{n}")
+            if not bundle.exists():
+                continue
+            accs = []
+            for seed in a.seeds:
+                out = subprocess.run([a.mial, "eval", "localization", "--bundle", str(bundle), "--n", str(a.n),
+                                      "--seed", str(seed), "--json"], check=True, capture_output=True, text=True)
+                r = json.loads(out.stdout)
+                raw.write(json.dumps(r) + "\n")
+                raw.flush()
+                accs.append(100 * r["accuracy"])
+            sd = statistics.stdev(accs) if len(accs) > 1 else 0.0
+            cell[(method, n)] = f"{statistics.mean(accs):.2f} ± {sd:.2f}"
+    print(f"| method | paper N=4096 | mial N=4096 | paper N=32 | mial N=32 | mial N=8 |")
+    print("|---|---|---|---|---|---|")
+    for method, name, p4096, p32 in METHODS:
+        get = lambda n: cell.get((method, n), "not run")
+        print(f"| {name} | {p4096} % | {get(4096)} % | {p32} % | {get(32)} % | {get(8)} % |")
+    print(f"\nmean ± sd of accuracy over test seeds {a.seeds}, {a.n} scenes each, `mial eval localization`.")
+
+
+if __name__ == "__main__":
+    main()
