@@ -25,16 +25,28 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=4096)
     ap.add_argument("--seeds", type=int, nargs="+", default=[1000, 1001, 1002])
     ap.add_argument("--mial", default="./target/release/mial")
+    ap.add_argument("--only", nargs="*", help="bundle names to score (default: all loc-*)")
     a = ap.parse_args()
-    raw = open("models/train/table1-eval.jsonl", "w")
+    path = Path("models/train/table1-eval.jsonl")
+    # Runs already recorded (same bundle, seed and n) are reused, so the grid can be scored
+    # while it trains; delete the file to score everything afresh.
+    done = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            r = json.loads(line)
+            done[(r["bundle"], r["seed"], r["n"], r.get("apples"))] = r
+    raw = path.open("a")
     cell = {}
     for method, *_ in METHODS:
         for n in SIZES:
             bundle = Path(f"models/loc-{method}-n{n}")
-            if not bundle.exists():
+            if not bundle.exists() or (a.only and bundle.name not in a.only):
                 continue
             accs = []
             for seed in a.seeds:
+                if (str(bundle), seed, a.n, None) in done:
+                    accs.append(100 * done[(str(bundle), seed, a.n, None)]["accuracy"])
+                    continue
                 out = subprocess.run([a.mial, "eval", "localization", "--bundle", str(bundle), "--n", str(a.n),
                                       "--seed", str(seed), "--json"], check=True, capture_output=True, text=True)
                 r = json.loads(out.stdout)

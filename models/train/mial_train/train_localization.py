@@ -99,6 +99,8 @@ def main(argv=None) -> int:
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--lr-loc", type=float, default=5e-2, help="Adam lr of the localization layer's few parameters")
+    ap.add_argument("--score-weight", type=float,
+                    help="freeze the score map's weight at this value (paper §III-F: the ordering is enforced, not learnt)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=True)
@@ -110,9 +112,15 @@ def main(argv=None) -> int:
     size = meta["size"]
     val = load(a.val, 512) if a.val else None
     net = Net(a.method, size)
-    loc_params = list(net.loc.parameters()) if net.loc is not None else []
+    if a.score_weight is not None:
+        if a.method != "score":
+            ap.error("--score-weight applies to --method score only")
+        with torch.no_grad():
+            net.loc.score_weight.fill_(a.score_weight)
+        net.loc.score_weight.requires_grad_(False)
+    loc_params = [p for p in net.loc.parameters() if p.requires_grad] if net.loc is not None else []
     loc_ids = {id(p) for p in loc_params}
-    groups = [{"params": [p for p in net.parameters() if id(p) not in loc_ids], "lr": a.lr}]
+    groups = [{"params": [p for p in net.parameters() if id(p) not in loc_ids and p.requires_grad], "lr": a.lr}]
     if loc_params:
         groups.append({"params": loc_params, "lr": a.lr_loc})
     opt = torch.optim.Adam(groups)
