@@ -6,7 +6,7 @@ use mial::cli::eval;
 /// Trained Table I bundles that carry PyTorch's validation score, limited to one softmax and
 /// one regression model to keep the suite quick.
 fn scored_bundles() -> Vec<(std::path::PathBuf, Manifest)> {
-    ["loc-score-n32", "loc-fc-n32"]
+    ["loc-score-n4096", "loc-fc-n32"]
         .iter()
         .map(|name| crate::util::model(name))
         .filter(|dir| dir.exists())
@@ -29,7 +29,12 @@ fn runtime_accuracy_equals_pytorch_accuracy_on_the_same_scenes() {
         let r = eval::localization(&dir, n, seed, None, &mut std::io::sink()).unwrap();
         // Both score the same rendered scenes; only a scene whose error sits within float
         // noise of the 8 px edge may flip.
-        assert!((r.accuracy - want).abs() <= 2.0 / n as f64, "{}: mial {} vs PyTorch {want}", dir.display(), r.accuracy);
+        assert!(
+            (r.accuracy - want).abs() <= 2.0 / n as f64,
+            "{}: mial {} vs PyTorch {want}",
+            dir.display(),
+            r.accuracy
+        );
         assert!(r.mean_px_error > 0.0 && r.mean_px_error < 64.0);
     }
 }

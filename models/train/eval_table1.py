@@ -37,30 +37,36 @@ def main() -> None:
             done[(r["bundle"], r["seed"], r["n"], r.get("apples"))] = r
     raw = path.open("a")
     cell = {}
-    for method, *_ in METHODS:
-        for n in SIZES:
-            bundle = Path(f"models/loc-{method}-n{n}")
-            if not bundle.exists() or (a.only and bundle.name not in a.only):
+    grid = [(m, n, Path(f"models/loc-{m}-n{n}")) for m, *_ in METHODS for n in SIZES]
+    named = {b for *_, b in grid}
+    variants = [(b.name, None, b) for b in sorted(Path("models").glob("loc-*")) if b not in named]
+    for method, n, bundle in grid + variants:
+        if not bundle.exists() or (a.only and bundle.name not in a.only):
+            continue
+        accs = []
+        for seed in a.seeds:
+            if (str(bundle), seed, a.n, None) in done:
+                accs.append(100 * done[(str(bundle), seed, a.n, None)]["accuracy"])
                 continue
-            accs = []
-            for seed in a.seeds:
-                if (str(bundle), seed, a.n, None) in done:
-                    accs.append(100 * done[(str(bundle), seed, a.n, None)]["accuracy"])
-                    continue
-                out = subprocess.run([a.mial, "eval", "localization", "--bundle", str(bundle), "--n", str(a.n),
-                                      "--seed", str(seed), "--json"], check=True, capture_output=True, text=True)
-                r = json.loads(out.stdout)
-                raw.write(json.dumps(r) + "\n")
-                raw.flush()
-                accs.append(100 * r["accuracy"])
-            sd = statistics.stdev(accs) if len(accs) > 1 else 0.0
-            cell[(method, n)] = f"{statistics.mean(accs):.2f} ± {sd:.2f}"
+            out = subprocess.run([a.mial, "eval", "localization", "--bundle", str(bundle), "--n", str(a.n),
+                                  "--seed", str(seed), "--json"], check=True, capture_output=True, text=True)
+            r = json.loads(out.stdout)
+            raw.write(json.dumps(r) + "\n")
+            raw.flush()
+            accs.append(100 * r["accuracy"])
+        sd = statistics.stdev(accs) if len(accs) > 1 else 0.0
+        cell[(method, n)] = f"{statistics.mean(accs):.2f} ± {sd:.2f}"
     print(f"| method | paper N=4096 | mial N=4096 | paper N=32 | mial N=32 | mial N=8 |")
     print("|---|---|---|---|---|---|")
     for method, name, p4096, p32 in METHODS:
         get = lambda n: cell.get((method, n), "not run")
         print(f"| {name} | {p4096} % | {get(4096)} % | {p32} % | {get(32)} % | {get(8)} % |")
     print(f"\nmean ± sd of accuracy over test seeds {a.seeds}, {a.n} scenes each, `mial eval localization`.")
+    rows = [(name, cell[(name, None)]) for name, _, b in variants if (name, None) in cell]
+    if rows:
+        print("\n| variant bundle | accuracy |\n|---|---|")
+        for name, acc in rows:
+            print(f"| {name} | {acc} % |")
 
 
 if __name__ == "__main__":
