@@ -85,7 +85,7 @@ pub type Logits = heapless::Vec<f32, { MAX_HEADS * MAX_CLASSES }>;
 
 impl Policy {
     /// Wraps `policy.onnx` with the manifest's heads. Panics if a head exceeds the fixed
-    /// capacities; bundle validation refuses such manifests first.
+    /// capacities; `Manifest::parse` refuses such manifests first.
     pub fn new(graph: Graph, heads: &[HeadSpec], state_len: usize, sampling: Sampling) -> Policy {
         let mut table = heapless::Vec::new();
         let mut offset = 0;

@@ -149,3 +149,13 @@ fn an_unlisted_graph_is_refused() {
         e => panic!("wrong error: {e}"),
     }
 }
+
+#[test]
+fn an_action_head_wider_than_the_fixed_capacity_is_refused() {
+    let s = Scratch::of("parity-score");
+    s.edit_manifest("values = [-1, 0, 1]", "values = [-2, -1, 0, 1, 2]");
+    match open_err(&s) {
+        BundleError::Invalid { field, .. } => assert_eq!(field, "actions.head"),
+        e => panic!("wrong error: {e}"),
+    }
+}

@@ -274,8 +274,14 @@ impl Manifest {
                         "only autoregressive policies are supported".into(),
                     ));
                 }
-                if actions.head.is_empty() || actions.head.iter().any(|h| h.values.len() < 2) {
-                    return Err(invalid(bundle, "actions.head", "need at least one head, each with ≥ 2 values".into()));
+                use crate::policy::{MAX_CLASSES, MAX_HEADS};
+                let bad = |h: &RawHead| h.values.len() < 2 || h.values.len() > MAX_CLASSES;
+                if actions.head.is_empty() || actions.head.len() > MAX_HEADS || actions.head.iter().any(bad) {
+                    return Err(invalid(
+                        bundle,
+                        "actions.head",
+                        format!("need 1 to {MAX_HEADS} heads, each with 2 to {MAX_CLASSES} values"),
+                    ));
                 }
                 let state = require(bundle, "state", raw.state)?;
                 let _ = state.units;
