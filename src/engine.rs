@@ -80,17 +80,13 @@ impl Engine {
     /// Builds the path for a loaded bundle with the given localizer kernel and sampling.
     pub fn new(bundle: Bundle, kernel: Kernel, sampling: Sampling) -> Engine {
         let Bundle { manifest, vision, policy, .. } = bundle;
-        let localizer = match &manifest.localization {
-            LocalizationSpec::SpatialSoftmax(s) => Some(Localizer::from_spec(s, kernel)),
-            LocalizationSpec::Regression { .. } => None,
+        // g's length is channels × cells for spatial-softmax bundles; regression bundles keep none.
+        let (localizer, g_len) = match &manifest.localization {
+            LocalizationSpec::SpatialSoftmax(s) => {
+                (Some(Localizer::from_spec(s, kernel)), s.channels * s.height * s.width)
+            }
+            LocalizationSpec::Regression { .. } => (None, 0),
         };
-        let g_len = localizer.as_ref().map_or(0, |l| {
-            l.grid().cells()
-                * match &manifest.localization {
-                    LocalizationSpec::SpatialSoftmax(s) => s.channels,
-                    LocalizationSpec::Regression { .. } => 0,
-                }
-        });
         let policy = policy.map(|graph| Policy::new(graph, &manifest.heads, manifest.state_layout.len(), sampling));
         Engine {
             preprocess: Preprocess::new(&manifest.input),

@@ -81,7 +81,9 @@ pub(crate) struct RawHead {
 #[serde(deny_unknown_fields)]
 pub(crate) struct RawState {
     pub layout: Vec<String>,
+    /// Documentation for people reading the manifest; the runtime does not convert units.
     #[serde(default)]
+    #[allow(dead_code)]
     pub units: String,
 }
 
@@ -284,7 +286,6 @@ impl Manifest {
                     ));
                 }
                 let state = require(bundle, "state", raw.state)?;
-                let _ = state.units;
                 let heads = actions.head.into_iter().map(|h| HeadSpec { name: h.name, values: h.values }).collect();
                 (heads, state.layout)
             }
