@@ -24,12 +24,21 @@
 #![deny(missing_docs)]
 
 pub mod bundle;
+pub mod capture;
 pub mod cli;
+pub mod clock;
+pub mod config;
 pub mod engine;
 pub mod golden;
 pub mod graph;
 pub mod heatmap;
 pub mod localize;
+pub mod pipeline;
 pub mod policy;
 pub mod preprocess;
+pub mod rig;
+pub mod robot;
+pub mod safety;
+pub mod sim;
 pub mod synth;
+pub mod telemetry;

@@ -9,6 +9,11 @@ use mial::cli::{self, infer::InferOptions, CliError};
 use mial::localize::Order;
 use mial::synth::{Renderer, SceneSpec, Split};
 
+/// Counts allocations per thread so `mial run` can report what each pipeline thread
+/// allocates per tick (a thread-local increment per allocation; nothing else changes).
+#[global_allocator]
+static ALLOC: mial::telemetry::CountingAlloc = mial::telemetry::CountingAlloc;
+
 /// mial runs multi-instance-aware imitation-learning policies (a CNN, a spatial softmax
 /// with a score map, an autoregressive MLP) exported from PyTorch to ONNX, with tract.
 #[derive(Parser)]
@@ -68,6 +73,31 @@ enum Command {
         #[arg(long, default_value_t = 100)]
         runs: usize,
         /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Drive the arm: camera → model → safety → serial at the profile's rate (default 5 Hz).
+    ///
+    /// With no arguments, runs the simulated Dobot of firmware-config/sim.toml on the bundled
+    /// model. Ctrl-C stops the arm and leaves the gripper as the profile's robot.on_stop says.
+    /// A tick whose command is not ready before the next tick is a miss: the arm holds and the
+    /// late command is never sent.
+    ///
+    /// Examples:
+    ///   mial run                                   # simulated arm, live status, summary
+    ///   mial run --ticks 10000 --fast --json       # faster than real time, one JSON object
+    ///   mial run --config firmware-config/dobot-magician.toml
+    Run {
+        /// Deployment profile (default: firmware-config/sim.toml).
+        #[arg(long, value_name = "PROFILE.toml")]
+        config: Option<PathBuf>,
+        /// Stop after N ticks (default: until Ctrl-C).
+        #[arg(long, value_name = "N")]
+        ticks: Option<u64>,
+        /// Skip idle time between ticks (simulation only): faster than real time, same deadlines.
+        #[arg(long)]
+        fast: bool,
+        /// Print one JSON object at the end (ticks, misses, drops, per-stage latencies).
         #[arg(long)]
         json: bool,
     },
@@ -141,6 +171,9 @@ fn run(args: Args) -> Result<(), CliError> {
         Command::Infer { bundle, image, state, json, heatmap, order, temperature, seed } => {
             let opts = InferOptions { state, json, heatmap, order, temperature, seed };
             cli::infer::run(&bundle, &image, &opts, &mut out)
+        }
+        Command::Run { config, ticks, fast, json } => {
+            cli::run::run(&cli::run::RunOptions { config, ticks, json, fast }, &mut out)
         }
         Command::Bench { bundle, runs, json } => cli::bench::run(&bundle, runs, json, &mut out),
         Command::Synth(SynthCommand::Localization { split, n, seed, out: dir, size, png }) => {

@@ -4,6 +4,7 @@ pub mod bench;
 pub mod eval;
 pub mod infer;
 pub mod inspect;
+pub mod run;
 
 /// Any error a subcommand reports; `main` prints it and exits non-zero.
 #[derive(Debug, thiserror::Error)]
@@ -37,6 +38,15 @@ pub enum CliError {
         /// What is wrong.
         why: String,
     },
+    /// The deployment could not be brought up.
+    #[error(transparent)]
+    Rig(#[from] crate::rig::RigError),
+    /// The profile is invalid.
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    /// The loop stopped on an error (the arm was stopped).
+    #[error(transparent)]
+    Pipeline(#[from] crate::pipeline::PipelineError),
     /// Writing the output failed.
     #[error(transparent)]
     Io(#[from] std::io::Error),

@@ -80,6 +80,17 @@ pub struct Scene {
     pub objects: Vec<Placed>,
 }
 
+/// The apple (index 0) and the distractors, scaled to `side` pixels.
+pub fn sprites(side: u32) -> Vec<RgbaImage> {
+    std::iter::once(APPLE)
+        .chain(DISTRACTORS)
+        .map(|png| {
+            let img = image::load_from_memory(png).expect("bundled sprite decodes").to_rgba8();
+            imageops::resize(&img, side, side, imageops::FilterType::Triangle)
+        })
+        .collect()
+}
+
 /// Renders scenes; holds the sprites scaled once.
 #[derive(Debug, Clone)]
 pub struct Renderer {
@@ -98,14 +109,7 @@ fn mix(mut z: u64) -> u64 {
 impl Renderer {
     /// Decodes and scales the sprites for `spec`.
     pub fn new(spec: SceneSpec) -> Renderer {
-        let sprites = std::iter::once(APPLE)
-            .chain(DISTRACTORS)
-            .map(|png| {
-                let img = image::load_from_memory(png).expect("bundled sprite decodes").to_rgba8();
-                imageops::resize(&img, spec.sprite, spec.sprite, imageops::FilterType::Triangle)
-            })
-            .collect();
-        Renderer { spec, sprites }
+        Renderer { spec, sprites: sprites(spec.sprite) }
     }
 
     /// The geometry.

@@ -1,0 +1,134 @@
+//! `mial run`: the deployed loop. With no arguments it drives the simulated arm from
+//! `firmware-config/sim.toml` on the bundled model.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::Instant;
+
+use super::CliError;
+use crate::capture::Frame;
+use crate::config::Profile;
+use crate::pipeline::{self, Brain, Stage, Stats};
+use crate::rig::Rig;
+
+/// The profile `mial run` uses without `--config`.
+pub const DEFAULT_PROFILE: &str = "firmware-config/sim.toml";
+
+/// Options of `mial run`.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Profile path (default [`DEFAULT_PROFILE`], then the copy beside the crate's sources).
+    pub config: Option<PathBuf>,
+    /// Stop after this many ticks.
+    pub ticks: Option<u64>,
+    /// Print one JSON object at the end.
+    pub json: bool,
+    /// Override `control.clock` with `fast` (simulation only).
+    pub fast: bool,
+}
+
+/// Finds the profile: the given path, or the default one in the working directory, or the
+/// one in the source tree this binary was built from (so `cargo run` works from anywhere).
+pub fn find_profile(config: Option<&Path>) -> PathBuf {
+    match config {
+        Some(p) => p.to_path_buf(),
+        None if Path::new(DEFAULT_PROFILE).exists() => PathBuf::from(DEFAULT_PROFILE),
+        None => Path::new(env!("CARGO_MANIFEST_DIR")).join(DEFAULT_PROFILE),
+    }
+}
+
+/// Runs the loop for the options' profile.
+pub fn run(opts: &RunOptions, out: &mut impl Write) -> Result<(), CliError> {
+    let started = Instant::now();
+    let path = find_profile(opts.config.as_deref());
+    let mut profile = Profile::load(&path)?;
+    if opts.fast {
+        profile.control.clock = crate::config::ClockKind::Fast;
+        // Re-validated: `fast` is only allowed in simulation.
+        profile.validate()?;
+    }
+    let mut rig = Rig::open(&profile, opts.ticks)?;
+    // One step off the clock so tract's first-run allocations and caches are not tick 0's.
+    let (w, h) = rig.source.size();
+    let _ = rig.brain.decide(&Frame::new(w, h), &[0.0; 4]);
+    let ready = started.elapsed();
+
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, stop.clone())?;
+    }
+    if !opts.json {
+        eprintln!(
+            "mial run: {} | {} | {} on {} | {:.1} Hz, {:?} clock | ready in {:.0} ms (Ctrl-C stops the arm)",
+            path.display(),
+            rig.brain.engine_mut().manifest().name,
+            rig.source.describe(),
+            if profile.is_sim() { "the simulated Dobot (pseudo-terminal)" } else { &profile.robot.port },
+            profile.control.rate_hz,
+            profile.control.clock,
+            ready.as_secs_f64() * 1e3,
+        );
+    }
+    let mut last_print = Instant::now();
+    let json = opts.json;
+    let mut status = |s: &Stats| {
+        if !json && last_print.elapsed().as_millis() >= 250 {
+            last_print = Instant::now();
+            let e2e = s.histogram(Stage::EndToEnd);
+            eprint!(
+                "\rtick {:>6}  sent {:>6}  misses {:>4}  drops {:>4}  errors {:>3}  end-to-end p50 {:6.1} ms  p99 {:6.1} ms ",
+                s.ticks,
+                s.commands,
+                s.misses,
+                s.drops,
+                s.errors,
+                e2e.p50().as_secs_f64() * 1e3,
+                e2e.p99().as_secs_f64() * 1e3
+            );
+        }
+    };
+    let Rig { config, clock, source, brain, mut arm, sim } = rig;
+    let (stats, result) = pipeline::run(&config, clock, source, Box::new(brain), &mut arm, &stop, &mut status);
+    let report = stats.report(config.warmup_ticks);
+    let peer = sim.map(|(peer, world, _)| (peer.stop(), world));
+    if json {
+        let mut doc = serde_json::to_value(&report).expect("a report serialises");
+        doc["startup_ms"] = (ready.as_secs_f64() * 1e3).into();
+        doc["stopped_by"] = match &result {
+            Ok(()) if stop.load(std::sync::atomic::Ordering::Acquire) => "signal".into(),
+            Ok(()) => "ticks".into(),
+            Err(e) => e.to_string().into(),
+        };
+        if let Some((_, world)) = &peer {
+            let w = world.lock().expect("world lock");
+            doc["sim"] = serde_json::json!({ "tip_mm": w.tip, "moves": w.moves, "alarms": w.alarms });
+        }
+        writeln!(out, "{doc}")?;
+    } else {
+        eprintln!();
+        writeln!(
+            out,
+            "ticks {}  commands {}  misses {}  queue-full holds {}  drops {}  late decisions discarded {}  errors {}",
+            report.ticks,
+            report.commands,
+            report.misses,
+            report.queue_full,
+            report.drops,
+            report.late_discarded,
+            report.errors
+        )?;
+        writeln!(out, "{:<11} {:>7} {:>10} {:>10} {:>10}", "stage", "count", "p50 ms", "p99 ms", "max ms")?;
+        for s in &report.stages {
+            writeln!(out, "{:<11} {:>7} {:>10.3} {:>10.3} {:>10.3}", s.stage, s.count, s.p50_ms, s.p99_ms, s.max_ms)?;
+        }
+        writeln!(
+            out,
+            "allocations per tick after warm-up: control thread {:.2}, inference thread {:.1} (tract)",
+            report.control_allocs_per_tick, report.inference_allocs_per_tick
+        )?;
+    }
+    result?;
+    Ok(())
+}

@@ -1,0 +1,463 @@
+//! Deployment profiles (`firmware-config/*.toml`): which arm and how to talk to it, which
+//! camera, which bundle, the control rate, and the safety box. Validated once at start;
+//! every error names the file, the key, and what is allowed.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::capture::PixelFormat;
+use crate::robot::arm::Effector;
+use crate::robot::Gripper;
+use crate::safety::Limits;
+
+/// A profile that cannot be used.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ConfigError {
+    /// The file cannot be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The profile.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// Not TOML, an unknown key, a missing key, or a value of the wrong type or variant
+    /// (the message names the key and the allowed values).
+    #[error("{path}: {message}")]
+    Parse {
+        /// The profile.
+        path: PathBuf,
+        /// toml's message, with line, column and key.
+        message: String,
+    },
+    /// A value that parses but cannot be used.
+    #[error("{path}: `{key}` {why}")]
+    Invalid {
+        /// The profile.
+        path: PathBuf,
+        /// Dotted key.
+        key: &'static str,
+        /// What is wrong and what is allowed.
+        why: String,
+    },
+}
+
+/// How mial talks to the arm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ProtocolKind {
+    /// The Dobot Magician's binary protocol.
+    Dobot,
+    /// The documented line protocol (a microcontroller bridge).
+    Line,
+}
+
+/// What the gripper does when the loop stops.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OnStop {
+    /// Open it (drop what is held).
+    Open,
+    /// Close it (keep holding).
+    Closed,
+    /// Leave it as it is.
+    Keep,
+}
+
+impl OnStop {
+    /// The gripper command to send on stop, if any.
+    pub fn gripper(self) -> Option<Gripper> {
+        match self {
+            OnStop::Open => Some(Gripper::Open),
+            OnStop::Closed => Some(Gripper::Closed),
+            OnStop::Keep => None,
+        }
+    }
+}
+
+/// `[robot]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    /// `dobot` or `line`.
+    pub protocol: ProtocolKind,
+    /// Serial device, or `sim` for the simulated Dobot on a pseudo-terminal.
+    pub port: String,
+    /// Baud rate (8N1); default 115200.
+    #[serde(default = "default_baud")]
+    pub baud: u32,
+    /// Longest wait for one reply, ms; default 50.
+    #[serde(default = "default_reply_timeout")]
+    pub reply_timeout_ms: u64,
+    /// `suction` or `gripper`; default suction.
+    #[serde(default = "default_effector")]
+    pub effector: EffectorKind,
+    /// Queued commands allowed to wait on the arm; default 1.
+    #[serde(default = "default_max_pending")]
+    pub max_pending: u64,
+    /// Gripper on exit, error or Ctrl-C: `open`, `closed` or `keep`; default open.
+    #[serde(default = "default_on_stop")]
+    pub on_stop: OnStop,
+}
+
+/// End effector (serde form).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EffectorKind {
+    /// Suction cup.
+    Suction,
+    /// Gripper.
+    Gripper,
+}
+
+impl EffectorKind {
+    /// As the arm driver's type.
+    pub fn effector(self) -> Effector {
+        match self {
+            EffectorKind::Suction => Effector::Suction,
+            EffectorKind::Gripper => Effector::Gripper,
+        }
+    }
+}
+
+/// Camera source kind.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SourceKind {
+    /// The simulator's camera.
+    Sim,
+    /// A V4L2 device.
+    V4l2,
+    /// A directory of frames.
+    Recorded,
+}
+
+/// Pixel format (serde form).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FormatKind {
+    /// YUYV 4:2:2.
+    Yuyv,
+    /// MJPEG.
+    Mjpeg,
+}
+
+/// `[camera]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraConfig {
+    /// `sim`, `v4l2` or `recorded`.
+    pub source: SourceKind,
+    /// Frame width.
+    pub width: usize,
+    /// Frame height.
+    pub height: usize,
+    /// V4L2 device; default /dev/video0.
+    #[serde(default = "default_device")]
+    pub device: PathBuf,
+    /// V4L2 pixel format; default mjpeg.
+    #[serde(default = "default_format")]
+    pub format: FormatKind,
+    /// Frames per second asked of the camera; default 30.
+    #[serde(default = "default_fps")]
+    pub fps: u32,
+    /// Longest wait for a frame, ms; default 500.
+    #[serde(default = "default_frame_timeout")]
+    pub timeout_ms: u64,
+    /// Directory of recorded frames (relative to the profile).
+    pub path: Option<PathBuf>,
+    /// Loop the recording; default true.
+    #[serde(default = "yes", rename = "loop")]
+    pub looped: bool,
+}
+
+impl CameraConfig {
+    /// The pixel format as the capture layer's type.
+    pub fn pixel_format(&self) -> PixelFormat {
+        match self.format {
+            FormatKind::Yuyv => PixelFormat::Yuyv,
+            FormatKind::Mjpeg => PixelFormat::Mjpeg,
+        }
+    }
+}
+
+/// `[model]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    /// Bundle directory (relative to the profile).
+    pub bundle: PathBuf,
+    /// Preference order override: `raster`, `column-major`, `reverse-raster`.
+    pub order: Option<String>,
+    /// Factor from the arm's millimetres to the bundle's state units; default 0.1 (cm).
+    #[serde(default = "default_state_scale")]
+    pub state_scale: f32,
+}
+
+/// Clock kind.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ClockKind {
+    /// Wall time: ticks are slept to.
+    Real,
+    /// Idle waits skipped (simulation only): faster than real time, same deadlines.
+    Fast,
+}
+
+/// `[control]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlConfig {
+    /// Ticks per second; default 5.
+    #[serde(default = "default_rate")]
+    pub rate_hz: f64,
+    /// `real` or `fast`; default real.
+    #[serde(default = "default_clock")]
+    pub clock: ClockKind,
+    /// A command must be ready this long before the next tick to be sent, ms; default 10.
+    #[serde(default = "default_margin")]
+    pub write_margin_ms: u64,
+    /// Inference errors in a row before the loop stops the arm; default 5.
+    #[serde(default = "default_max_errors")]
+    pub max_consecutive_errors: u32,
+}
+
+/// `[safety]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SafetyConfig {
+    /// Lower corner of the workspace box, mm.
+    pub workspace_min: [f32; 3],
+    /// Upper corner, mm.
+    pub workspace_max: [f32; 3],
+    /// Step per action unit on x, y, z, mm.
+    pub step_mm: [f32; 3],
+}
+
+/// `[sim]`: the simulated arm's scene.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimConfig {
+    /// Layout seed; default 1.
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    /// Instances of the object of interest; default 2.
+    #[serde(default = "default_targets")]
+    pub targets: usize,
+    /// Distractors; default 2.
+    #[serde(default = "default_distractors")]
+    pub distractors: usize,
+    /// Where the tip starts, mm; default (220, 0, 60).
+    #[serde(default = "default_home")]
+    pub home: [f32; 3],
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig { seed: 1, targets: 2, distractors: 2, home: default_home() }
+    }
+}
+
+/// A whole profile.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Profile {
+    /// `[robot]`.
+    pub robot: RobotConfig,
+    /// `[camera]`.
+    pub camera: CameraConfig,
+    /// `[model]`.
+    pub model: ModelConfig,
+    /// `[control]`.
+    #[serde(default = "default_control")]
+    pub control: ControlConfig,
+    /// `[safety]`.
+    pub safety: SafetyConfig,
+    /// `[sim]`.
+    #[serde(default)]
+    pub sim: SimConfig,
+    /// Where it was read from (paths in it are relative to its directory).
+    #[serde(skip)]
+    pub path: PathBuf,
+}
+
+fn default_baud() -> u32 {
+    115_200
+}
+fn default_reply_timeout() -> u64 {
+    50
+}
+fn default_effector() -> EffectorKind {
+    EffectorKind::Suction
+}
+fn default_max_pending() -> u64 {
+    1
+}
+fn default_on_stop() -> OnStop {
+    OnStop::Open
+}
+fn default_device() -> PathBuf {
+    PathBuf::from("/dev/video0")
+}
+fn default_format() -> FormatKind {
+    FormatKind::Mjpeg
+}
+fn default_fps() -> u32 {
+    30
+}
+fn default_frame_timeout() -> u64 {
+    500
+}
+fn yes() -> bool {
+    true
+}
+fn default_state_scale() -> f32 {
+    0.1
+}
+fn default_rate() -> f64 {
+    5.0
+}
+fn default_clock() -> ClockKind {
+    ClockKind::Real
+}
+fn default_margin() -> u64 {
+    10
+}
+fn default_max_errors() -> u32 {
+    5
+}
+fn default_control() -> ControlConfig {
+    ControlConfig {
+        rate_hz: default_rate(),
+        clock: default_clock(),
+        write_margin_ms: default_margin(),
+        max_consecutive_errors: default_max_errors(),
+    }
+}
+fn default_seed() -> u64 {
+    1
+}
+fn default_targets() -> usize {
+    2
+}
+fn default_distractors() -> usize {
+    2
+}
+fn default_home() -> [f32; 3] {
+    [220.0, 0.0, 60.0]
+}
+
+/// The simulated port's name in `robot.port`.
+pub const SIM_PORT: &str = "sim";
+
+impl Profile {
+    /// Reads and validates a profile file.
+    pub fn load(path: &Path) -> Result<Profile, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: path.into(), source })?;
+        Profile::parse(&text, path)
+    }
+
+    /// Parses and validates profile text; relative paths resolve against `path`'s directory.
+    pub fn parse(text: &str, path: &Path) -> Result<Profile, ConfigError> {
+        let mut p: Profile =
+            toml::from_str(text).map_err(|e| ConfigError::Parse { path: path.into(), message: e.to_string() })?;
+        p.path = path.to_path_buf();
+        p.validate()?;
+        Ok(p)
+    }
+
+    /// Resolves a path from the profile against the profile's directory.
+    pub fn resolve(&self, p: &Path) -> PathBuf {
+        if p.is_absolute() {
+            return p.to_path_buf();
+        }
+        self.path.parent().unwrap_or(Path::new(".")).join(p)
+    }
+
+    /// Whether the arm is the simulated one.
+    pub fn is_sim(&self) -> bool {
+        self.robot.port == SIM_PORT
+    }
+
+    /// The safety limits.
+    pub fn limits(&self) -> Limits {
+        Limits { min: self.safety.workspace_min, max: self.safety.workspace_max, step_mm: self.safety.step_mm }
+    }
+
+    fn invalid(&self, key: &'static str, why: impl Into<String>) -> ConfigError {
+        ConfigError::Invalid { path: self.path.clone(), key, why: why.into() }
+    }
+
+    /// Checks every value (done by [`Profile::parse`]; again after changing a field).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let c = &self.control;
+        if !(c.rate_hz.is_finite() && c.rate_hz > 0.0 && c.rate_hz <= 1000.0) {
+            return Err(self.invalid("control.rate_hz", format!("is {}; allowed: 0 < rate ≤ 1000", c.rate_hz)));
+        }
+        let period_ms = 1000.0 / c.rate_hz;
+        if c.write_margin_ms as f64 >= period_ms {
+            return Err(self.invalid(
+                "control.write_margin_ms",
+                format!("is {} ms, which leaves no time in a {period_ms:.1} ms tick", c.write_margin_ms),
+            ));
+        }
+        if c.clock == ClockKind::Fast && !(self.is_sim() && self.camera.source != SourceKind::V4l2) {
+            return Err(self.invalid(
+                "control.clock",
+                "is `fast`, which only a simulated arm with a simulated or recorded camera may use; allowed: real",
+            ));
+        }
+        if self.robot.port.is_empty() {
+            return Err(self.invalid("robot.port", "is empty; allowed: a serial device path or `sim`"));
+        }
+        if self.is_sim() && self.robot.protocol != ProtocolKind::Dobot {
+            return Err(self.invalid("robot.protocol", "must be `dobot` with port = \"sim\" (the simulator speaks Dobot)"));
+        }
+        if self.robot.reply_timeout_ms == 0 || self.robot.reply_timeout_ms as f64 >= period_ms {
+            return Err(self.invalid(
+                "robot.reply_timeout_ms",
+                format!("is {}; allowed: 1 ≤ timeout < the tick ({period_ms:.1} ms)", self.robot.reply_timeout_ms),
+            ));
+        }
+        if self.robot.max_pending == 0 {
+            return Err(self.invalid("robot.max_pending", "is 0; allowed: ≥ 1"));
+        }
+        let s = &self.safety;
+        for k in 0..3 {
+            let (lo, hi, step) = (s.workspace_min[k], s.workspace_max[k], s.step_mm[k]);
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return Err(self.invalid("safety.workspace_min", format!("axis {k}: need finite min < max, got {lo} and {hi}")));
+            }
+            if !(step.is_finite() && step > 0.0 && step <= hi - lo) {
+                return Err(self.invalid("safety.step_mm", format!("axis {k}: {step}; allowed: 0 < step ≤ the box's side")));
+            }
+        }
+        if self.is_sim() && !self.limits().contains(self.sim.home) {
+            return Err(self.invalid("sim.home", "is outside the safety workspace box"));
+        }
+        let cam = &self.camera;
+        if cam.width == 0 || cam.height == 0 || cam.width > 4096 || cam.height > 4096 {
+            return Err(self.invalid("camera.width", format!("{}×{}; allowed: 1..=4096 each", cam.width, cam.height)));
+        }
+        if cam.source == SourceKind::Recorded && cam.path.is_none() {
+            return Err(self.invalid("camera.path", "is required when camera.source = \"recorded\""));
+        }
+        if cam.source == SourceKind::Sim && !self.is_sim() {
+            return Err(self.invalid("camera.source", "is `sim` but robot.port is a real port; the simulated camera needs the simulated arm"));
+        }
+        if !(self.model.state_scale.is_finite() && self.model.state_scale > 0.0) {
+            return Err(self.invalid("model.state_scale", "must be a positive number"));
+        }
+        if let Some(o) = &self.model.order {
+            if crate::localize::Order::from_name(o).is_none() {
+                return Err(self.invalid("model.order", format!("is `{o}`; allowed: raster, column-major, reverse-raster")));
+            }
+        }
+        if self.sim.targets == 0 || self.sim.targets + self.sim.distractors > 8 {
+            return Err(self.invalid("sim.targets", "allowed: at least one target, at most 8 objects in all"));
+        }
+        Ok(())
+    }
+}

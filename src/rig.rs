@@ -1,0 +1,193 @@
+//! Everything a profile names, opened and checked before the arm moves: the bundle and its
+//! engine, the camera, the serial link and protocol, the clock, and — for `port = "sim"` —
+//! the simulated Dobot on a pseudo-terminal with its world.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use crate::bundle::{Bundle, BundleError, Resize};
+use crate::capture::recorded::Recorded;
+use crate::capture::{CaptureError, FrameSource};
+use crate::clock::{Clock, FastClock, RealClock};
+use crate::config::{ClockKind, ConfigError, Profile, ProtocolKind, SourceKind};
+use crate::engine::Engine;
+use crate::localize::{Kernel, KernelError, Order};
+use crate::pipeline::brain::HeadsMismatch;
+use crate::pipeline::{EngineBrain, LoopConfig};
+use crate::policy::Sampling;
+use crate::robot::line::LineProtocol;
+use crate::robot::{Arm, DobotProtocol, Gripper, Link, Port, Protocol};
+use crate::sim::camera::{SimCamera, View};
+use crate::sim::dobot_peer::DobotPeer;
+use crate::sim::{layout, SharedWorld, World};
+
+/// A profile that cannot be brought up.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RigError {
+    /// The profile is invalid.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The bundle failed to load or verify.
+    #[error(transparent)]
+    Bundle(#[from] BundleError),
+    /// No localization kernel.
+    #[error(transparent)]
+    Kernel(#[from] KernelError),
+    /// The bundle cannot drive an arm.
+    #[error(transparent)]
+    Heads(#[from] HeadsMismatch),
+    /// The camera cannot be opened.
+    #[error(transparent)]
+    Capture(#[from] CaptureError),
+    /// The serial port cannot be opened.
+    #[error("{port}: cannot open serial port: {source}")]
+    Serial {
+        /// The port.
+        port: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The profile and the bundle disagree.
+    #[error("{profile}: `{key}` {why}")]
+    Mismatch {
+        /// The profile.
+        profile: std::path::PathBuf,
+        /// Key.
+        key: &'static str,
+        /// What disagrees.
+        why: String,
+    },
+}
+
+/// The parts of a deployment.
+pub struct Rig {
+    /// Loop settings.
+    pub config: LoopConfig,
+    /// The clock.
+    pub clock: Arc<dyn Clock>,
+    /// The camera.
+    pub source: Box<dyn FrameSource>,
+    /// The model.
+    pub brain: EngineBrain,
+    /// The arm.
+    pub arm: Arm,
+    /// The simulated arm and its world, when `robot.port = "sim"`.
+    pub sim: Option<(DobotPeer, SharedWorld, View)>,
+}
+
+impl std::fmt::Debug for Rig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Rig").field("config", &self.config).field("source", &self.source.describe()).finish()
+    }
+}
+
+impl Rig {
+    /// Opens everything `profile` names. `ticks` bounds the run.
+    pub fn open(profile: &Profile, ticks: Option<u64>) -> Result<Rig, RigError> {
+        let bundle_dir = profile.resolve(&profile.model.bundle);
+        let bundle = Bundle::open(&bundle_dir)?;
+        let input = bundle.manifest.input.clone();
+        let cam = &profile.camera;
+        if input.resize == Resize::None && (cam.width, cam.height) != (input.width, input.height) {
+            return Err(RigError::Mismatch {
+                profile: profile.path.clone(),
+                key: "camera.width",
+                why: format!(
+                    "{}×{}: bundle `{}` takes {}×{} and does not resize",
+                    cam.width, cam.height, bundle.manifest.name, input.width, input.height
+                ),
+            });
+        }
+        let mut engine = Engine::new(bundle, Kernel::detect()?, Sampling::Greedy);
+        if let (Some(order), Some(loc)) = (&profile.model.order, engine.localizer_mut()) {
+            loc.set_order(Order::from_name(order).expect("validated")).map_err(|e| RigError::Mismatch {
+                profile: profile.path.clone(),
+                key: "model.order",
+                why: e.to_string(),
+            })?;
+        }
+        let brain = EngineBrain::new(engine)?;
+
+        let timeout = Duration::from_millis(profile.robot.reply_timeout_ms);
+        let view = View::default();
+        let (port, sim): (Box<dyn Port>, _) = if profile.is_sim() {
+            let (ours, theirs) = serialport::TTYPort::pair()
+                .map_err(|e| RigError::Serial { port: "sim (pseudo-terminal)".into(), source: e.into() })?;
+            let s = &profile.sim;
+            let world = World::new(s.home, layout(s.seed, s.targets, s.distractors, &view)).shared();
+            let peer = DobotPeer::spawn(Box::new(theirs), world.clone());
+            (Box::new(ours), Some((peer, world, view)))
+        } else {
+            let port = crate::robot::open_serial(&profile.robot.port, profile.robot.baud, timeout)
+                .map_err(|source| RigError::Serial { port: profile.robot.port.clone(), source })?;
+            (Box::new(port), None)
+        };
+        let protocol: Box<dyn Protocol> = match profile.robot.protocol {
+            ProtocolKind::Dobot => Box::new(DobotProtocol::default()),
+            ProtocolKind::Line => Box::new(LineProtocol::default()),
+        };
+        let arm = Arm::new(Link::new(port, protocol, timeout), profile.robot.effector.effector(), profile.robot.max_pending);
+
+        let source: Box<dyn FrameSource> = match cam.source {
+            SourceKind::Sim => {
+                let world = sim.as_ref().map(|(_, w, _)| w.clone()).expect("validated: sim camera needs the sim arm");
+                Box::new(SimCamera::new(world, view, cam.width, cam.height))
+            }
+            SourceKind::Recorded => {
+                let dir = profile.resolve(cam.path.as_deref().expect("validated"));
+                let rec = Recorded::open(&dir, cam.looped)?;
+                if rec.size() != (cam.width, cam.height) {
+                    return Err(RigError::Mismatch {
+                        profile: profile.path.clone(),
+                        key: "camera.width",
+                        why: format!("{}×{} but the recording is {}×{}", cam.width, cam.height, rec.size().0, rec.size().1),
+                    });
+                }
+                Box::new(rec)
+            }
+            SourceKind::V4l2 => open_v4l2(profile)?,
+        };
+
+        let clock: Arc<dyn Clock> = match profile.control.clock {
+            ClockKind::Real => Arc::new(RealClock::new()),
+            ClockKind::Fast => Arc::new(FastClock::new()),
+        };
+        let config = LoopConfig {
+            period: Duration::from_secs_f64(1.0 / profile.control.rate_hz),
+            write_margin: Duration::from_millis(profile.control.write_margin_ms),
+            max_consecutive_errors: profile.control.max_consecutive_errors,
+            limits: profile.limits(),
+            state_scale: profile.model.state_scale,
+            on_stop: profile.robot.on_stop.gripper(),
+            start_gripper: Gripper::Open,
+            ticks,
+            frame_timeout: Duration::from_millis(cam.timeout_ms),
+            warmup_ticks: 5,
+        };
+        Ok(Rig { config, clock, source, brain, arm, sim })
+    }
+}
+
+#[cfg(all(feature = "v4l2", target_os = "linux"))]
+fn open_v4l2(profile: &Profile) -> Result<Box<dyn FrameSource>, RigError> {
+    let c = &profile.camera;
+    let cam = crate::capture::v4l2::V4l2Camera::open(
+        &c.device,
+        c.width,
+        c.height,
+        c.pixel_format(),
+        c.fps,
+        Duration::from_millis(c.timeout_ms),
+    )?;
+    Ok(Box::new(cam))
+}
+
+#[cfg(not(all(feature = "v4l2", target_os = "linux")))]
+fn open_v4l2(profile: &Profile) -> Result<Box<dyn FrameSource>, RigError> {
+    Err(RigError::Mismatch {
+        profile: profile.path.clone(),
+        key: "camera.source",
+        why: "is `v4l2`, but this mial was built without V4L2 support; rebuild with `cargo build --release --features v4l2` (needs libclang-dev) or use `sim`/`recorded`".into(),
+    })
+}

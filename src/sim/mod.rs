@@ -1,0 +1,160 @@
+//! The simulated arm and its camera: a table top seen from above, objects on it, and a
+//! Dobot-like end effector that moves kinematically within the arm's reach.
+//!
+//! The runtime never calls into the simulator directly. [`dobot_peer`] answers the Dobot
+//! binary protocol on the far end of a pseudo-terminal, so mial drives it through the same
+//! serial code as a real arm, and [`camera`] is a frame source rendering the [`World`].
+
+pub mod camera;
+pub mod dobot_peer;
+
+use std::sync::{Arc, Mutex};
+
+use crate::robot::Gripper;
+
+/// Reach of a Dobot Magician with its suction cup, mm: radius from the base axis and height.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reach {
+    /// Smallest horizontal radius.
+    pub r_min: f32,
+    /// Largest horizontal radius.
+    pub r_max: f32,
+    /// Lowest tip height (the table is at 0).
+    pub z_min: f32,
+    /// Highest tip height.
+    pub z_max: f32,
+}
+
+impl Default for Reach {
+    /// The Magician's datasheet working range (radius 320 mm), less the base's own footprint.
+    fn default() -> Self {
+        Reach { r_min: 120.0, r_max: 320.0, z_min: 0.0, z_max: 150.0 }
+    }
+}
+
+impl Reach {
+    /// Whether the arm can put its tip at `p`.
+    pub fn contains(&self, p: [f32; 3]) -> bool {
+        let r = p[0].hypot(p[1]);
+        r >= self.r_min && r <= self.r_max && p[2] >= self.z_min && p[2] <= self.z_max
+    }
+}
+
+/// What kind of object, as drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ObjectKind {
+    /// The object of interest (an apple).
+    Target,
+    /// A distractor (sprite 1..=5 of the synthetic set).
+    Distractor(u8),
+}
+
+/// An object lying on the table (or held by suction).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Object {
+    /// What it is.
+    pub kind: ObjectKind,
+    /// Centre, mm.
+    pub x: f32,
+    /// Centre, mm.
+    pub y: f32,
+    /// Whether the suction cup holds it.
+    pub held: bool,
+}
+
+/// Alarm bit the simulated arm raises for a move it cannot reach (the Magician's
+/// "inverse kinematics: no solution" alarm, 0x10 in its alarm table).
+pub const ALARM_UNREACHABLE: u128 = 1 << 0x10;
+
+/// The simulated world.
+#[derive(Debug, Clone)]
+pub struct World {
+    /// Tip position, mm.
+    pub tip: [f32; 3],
+    /// Suction cup / gripper.
+    pub gripper: Gripper,
+    /// Objects on the table.
+    pub objects: Vec<Object>,
+    /// The arm's reach.
+    pub reach: Reach,
+    /// Raised alarms.
+    pub alarms: u128,
+    /// Motions executed.
+    pub moves: u64,
+}
+
+/// The world, shared between the arm's peer thread and the camera.
+pub type SharedWorld = Arc<Mutex<World>>;
+
+/// How close (mm, horizontally) the tip must be to pick an object, and how low.
+pub const PICK_RADIUS_MM: f32 = 15.0;
+/// Highest tip at which the suction cup grabs.
+pub const PICK_HEIGHT_MM: f32 = 20.0;
+
+impl World {
+    /// A world with the tip at `tip` and these objects.
+    pub fn new(tip: [f32; 3], objects: Vec<Object>) -> World {
+        World { tip, gripper: Gripper::Open, objects, reach: Reach::default(), alarms: 0, moves: 0 }
+    }
+
+    /// Moves the tip by `delta` in a straight line if the target is reachable; otherwise
+    /// raises [`ALARM_UNREACHABLE`] and stays (as the real arm does).
+    pub fn move_by(&mut self, delta: [f32; 3]) {
+        let target = [self.tip[0] + delta[0], self.tip[1] + delta[1], self.tip[2] + delta[2]];
+        if !self.reach.contains(target) || target.iter().any(|v| !v.is_finite()) {
+            self.alarms |= ALARM_UNREACHABLE;
+            return;
+        }
+        self.tip = target;
+        self.moves += 1;
+        for o in self.objects.iter_mut().filter(|o| o.held) {
+            (o.x, o.y) = (target[0], target[1]);
+        }
+    }
+
+    /// Switches suction: on picks the nearest object under the tip; off drops what is held.
+    pub fn set_gripper(&mut self, g: Gripper) {
+        self.gripper = g;
+        match g {
+            Gripper::Closed => {
+                let tip = self.tip;
+                let near = self
+                    .objects
+                    .iter_mut()
+                    .filter(|o| tip[2] <= PICK_HEIGHT_MM && (o.x - tip[0]).hypot(o.y - tip[1]) <= PICK_RADIUS_MM)
+                    .min_by(|a, b| (a.x - tip[0]).hypot(a.y - tip[1]).total_cmp(&(b.x - tip[0]).hypot(b.y - tip[1])));
+                if let Some(o) = near {
+                    o.held = true;
+                }
+            }
+            Gripper::Open => self.objects.iter_mut().for_each(|o| o.held = false),
+        }
+    }
+
+    /// Wraps the world for sharing.
+    pub fn shared(self) -> SharedWorld {
+        Arc::new(Mutex::new(self))
+    }
+}
+
+/// A random non-overlapping layout of `targets` target instances and `distractors` others
+/// inside `view` (a margin of one object size from its edges), the same for the same seed.
+pub fn layout(seed: u64, targets: usize, distractors: usize, view: &camera::View) -> Vec<Object> {
+    let mut rng = fastrand::Rng::with_seed(seed);
+    let m = view.object_mm;
+    let (x0, x1) = (view.x_near.min(view.x_far) + m, view.x_near.max(view.x_far) - m);
+    let (y0, y1) = (view.y_left.min(view.y_right) + m, view.y_left.max(view.y_right) - m);
+    let mut objects: Vec<Object> = Vec::new();
+    while objects.len() < targets + distractors {
+        let kind = if objects.len() < targets {
+            ObjectKind::Target
+        } else {
+            ObjectKind::Distractor(rng.u8(1..=5))
+        };
+        let (x, y) = (x0 + rng.f32() * (x1 - x0), y0 + rng.f32() * (y1 - y0));
+        if objects.iter().all(|o| (o.x - x).hypot(o.y - y) > 1.5 * m) {
+            objects.push(Object { kind, x, y, held: false });
+        }
+    }
+    objects
+}
