@@ -413,7 +413,9 @@ impl Profile {
             return Err(self.invalid("robot.port", "is empty; allowed: a serial device path or `sim`"));
         }
         if self.is_sim() && self.robot.protocol != ProtocolKind::Dobot {
-            return Err(self.invalid("robot.protocol", "must be `dobot` with port = \"sim\" (the simulator speaks Dobot)"));
+            return Err(
+                self.invalid("robot.protocol", "must be `dobot` with port = \"sim\" (the simulator speaks Dobot)")
+            );
         }
         if self.robot.reply_timeout_ms == 0 || self.robot.reply_timeout_ms as f64 >= period_ms {
             return Err(self.invalid(
@@ -428,10 +430,14 @@ impl Profile {
         for k in 0..3 {
             let (lo, hi, step) = (s.workspace_min[k], s.workspace_max[k], s.step_mm[k]);
             if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                return Err(self.invalid("safety.workspace_min", format!("axis {k}: need finite min < max, got {lo} and {hi}")));
+                return Err(
+                    self.invalid("safety.workspace_min", format!("axis {k}: need finite min < max, got {lo} and {hi}"))
+                );
             }
             if !(step.is_finite() && step > 0.0 && step <= hi - lo) {
-                return Err(self.invalid("safety.step_mm", format!("axis {k}: {step}; allowed: 0 < step ≤ the box's side")));
+                return Err(
+                    self.invalid("safety.step_mm", format!("axis {k}: {step}; allowed: 0 < step ≤ the box's side"))
+                );
             }
         }
         if self.is_sim() && !self.limits().contains(self.sim.home) {
@@ -445,14 +451,19 @@ impl Profile {
             return Err(self.invalid("camera.path", "is required when camera.source = \"recorded\""));
         }
         if cam.source == SourceKind::Sim && !self.is_sim() {
-            return Err(self.invalid("camera.source", "is `sim` but robot.port is a real port; the simulated camera needs the simulated arm"));
+            return Err(self.invalid(
+                "camera.source",
+                "is `sim` but robot.port is a real port; the simulated camera needs the simulated arm",
+            ));
         }
         if !(self.model.state_scale.is_finite() && self.model.state_scale > 0.0) {
             return Err(self.invalid("model.state_scale", "must be a positive number"));
         }
         if let Some(o) = &self.model.order {
             if crate::localize::Order::from_name(o).is_none() {
-                return Err(self.invalid("model.order", format!("is `{o}`; allowed: raster, column-major, reverse-raster")));
+                return Err(
+                    self.invalid("model.order", format!("is `{o}`; allowed: raster, column-major, reverse-raster"))
+                );
             }
         }
         if self.sim.targets == 0 || self.sim.targets + self.sim.distractors > 8 {

@@ -127,7 +127,8 @@ impl Rig {
             ProtocolKind::Dobot => Box::new(DobotProtocol::default()),
             ProtocolKind::Line => Box::new(LineProtocol::default()),
         };
-        let arm = Arm::new(Link::new(port, protocol, timeout), profile.robot.effector.effector(), profile.robot.max_pending);
+        let arm =
+            Arm::new(Link::new(port, protocol, timeout), profile.robot.effector.effector(), profile.robot.max_pending);
 
         let source: Box<dyn FrameSource> = match cam.source {
             SourceKind::Sim => {
@@ -141,7 +142,13 @@ impl Rig {
                     return Err(RigError::Mismatch {
                         profile: profile.path.clone(),
                         key: "camera.width",
-                        why: format!("{}×{} but the recording is {}×{}", cam.width, cam.height, rec.size().0, rec.size().1),
+                        why: format!(
+                            "{}×{} but the recording is {}×{}",
+                            cam.width,
+                            cam.height,
+                            rec.size().0,
+                            rec.size().1
+                        ),
                     });
                 }
                 Box::new(rec)

@@ -2,11 +2,21 @@
 
 mod util;
 
+/// Counts allocations per thread, for the allocation tests.
+#[global_allocator]
+static ALLOC: mial::telemetry::CountingAlloc = mial::telemetry::CountingAlloc;
+
+mod allocations;
 mod bundle_errors;
+mod capture;
 mod cli;
+mod config;
 mod eval;
 mod localize_kernels;
 mod parity;
+mod pipeline;
 mod policy;
 mod preprocess;
+mod robot_protocol;
+mod safety;
 mod synth;

@@ -51,7 +51,7 @@ fn clamp_u8(v: i32) -> u8 {
 
 /// YUYV → RGB8. `rgb` must hold `width · height · 3` bytes.
 pub fn yuyv_to_rgb(yuyv: &[u8], width: usize, height: usize, rgb: &mut [u8]) -> Result<(), ConvertError> {
-    if width % 2 != 0 {
+    if !width.is_multiple_of(2) {
         return Err(ConvertError::OddWidth(width));
     }
     let expected = width * height * 2;

@@ -41,7 +41,14 @@ pub struct Frame {
 impl Frame {
     /// A black frame of `width × height`.
     pub fn new(width: usize, height: usize) -> Frame {
-        Frame { rgb: vec![0; width * height * 3], width, height, seq: 0, captured_at: Duration::ZERO, capture_time: Duration::ZERO }
+        Frame {
+            rgb: vec![0; width * height * 3],
+            width,
+            height,
+            seq: 0,
+            captured_at: Duration::ZERO,
+            capture_time: Duration::ZERO,
+        }
     }
 }
 

@@ -53,10 +53,8 @@ impl V4l2Camera {
         (fmt.width, fmt.height, fmt.fourcc) = (width as u32, height as u32, fourcc(format));
         let got = dev.set_format(&fmt).map_err(lost)?;
         if got.fourcc != fourcc(format) || (got.width as usize, got.height as usize) != (width, height) {
-            let offered: Vec<String> = dev
-                .enum_formats()
-                .map(|fs| fs.iter().map(|f| f.fourcc.to_string()).collect())
-                .unwrap_or_default();
+            let offered: Vec<String> =
+                dev.enum_formats().map(|fs| fs.iter().map(|f| f.fourcc.to_string()).collect()).unwrap_or_default();
             return Err(CaptureError::Format {
                 device: device.to_path_buf(),
                 why: format!(

@@ -130,10 +130,13 @@ pub fn run(
     let live = source.is_live();
 
     let capture = {
-        let (clock, quit, drops, free_tx, frame_rx) = (clock.clone(), quit.clone(), drops.clone(), free_tx.clone(), frame_rx.clone());
+        let (clock, quit, drops, free_tx, frame_rx) =
+            (clock.clone(), quit.clone(), drops.clone(), free_tx.clone(), frame_rx.clone());
         std::thread::Builder::new()
             .name("mial-capture".into())
-            .spawn(move || capture_loop(source, clock, live, free_rx, free_tx, frame_tx, frame_rx, want_rx, quit, drops))
+            .spawn(move || {
+                capture_loop(source, clock, live, free_rx, free_tx, frame_tx, frame_rx, want_rx, quit, drops)
+            })
             .expect("spawning a thread")
     };
     let inference = {
@@ -240,7 +243,10 @@ fn inference_loop(
                 }
                 Ok(other) => break other,
                 Err(RecvTimeoutError::Timeout) => {
-                    break Err(CaptureError::Timeout { source_name: "pipeline", timeout_ms: frame_timeout.as_millis() as u64 })
+                    break Err(CaptureError::Timeout {
+                        source_name: "pipeline",
+                        timeout_ms: frame_timeout.as_millis() as u64,
+                    })
                 }
                 Err(RecvTimeoutError::Disconnected) => return,
             }

@@ -78,9 +78,9 @@ pub fn parse_reply(request: &Request, line: &str) -> Option<Result<Reply, Protoc
     let (got, reply) = match tag {
         "POSE" => {
             let (x, y, z) = (num(&mut words)?, num(&mut words)?, num(&mut words)?);
-            let g = match num(&mut words)? {
-                v if v == 0.0 => Gripper::Open,
-                v if v == 1.0 => Gripper::Closed,
+            let g = match words.next()? {
+                "0" => Gripper::Open,
+                "1" => Gripper::Closed,
                 _ => return None,
             };
             (TAG_POSE, Reply::Pose(Pose { x, y, z, gripper: Some(g) }))
@@ -151,8 +151,9 @@ impl Protocol for LineProtocol {
                 return taken;
             }
             taken += 1;
-            if self.buf.len() > MAX_LINE && !self.buf.contains(&b'\n') {
-                self.buf.clear();
+            let line_start = self.buf.iter().rposition(|&c| c == b'\n').map_or(0, |i| i + 1);
+            if self.buf.len() - line_start > MAX_LINE {
+                self.buf.truncate(line_start);
                 self.skipping = true;
                 self.skipped_lines += 1;
             }

@@ -146,11 +146,7 @@ pub fn layout(seed: u64, targets: usize, distractors: usize, view: &camera::View
     let (y0, y1) = (view.y_left.min(view.y_right) + m, view.y_left.max(view.y_right) - m);
     let mut objects: Vec<Object> = Vec::new();
     while objects.len() < targets + distractors {
-        let kind = if objects.len() < targets {
-            ObjectKind::Target
-        } else {
-            ObjectKind::Distractor(rng.u8(1..=5))
-        };
+        let kind = if objects.len() < targets { ObjectKind::Target } else { ObjectKind::Distractor(rng.u8(1..=5)) };
         let (x, y) = (x0 + rng.f32() * (x1 - x0), y0 + rng.f32() * (y1 - y0));
         if objects.iter().all(|o| (o.x - x).hypot(o.y - y) > 1.5 * m) {
             objects.push(Object { kind, x, y, held: false });

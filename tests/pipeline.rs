@@ -1,0 +1,219 @@
+//! The loop against the simulated Dobot on a real pseudo-terminal, with a mock clock and a
+//! scripted model, so deadlines and outcomes are deterministic.
+
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use mial::capture::{CaptureError, Frame, FrameSource};
+use mial::clock::MockClock;
+use mial::pipeline::brain::ScriptedBrain;
+use mial::pipeline::{self, LoopConfig, PipelineError, Stats};
+use mial::robot::arm::Effector;
+use mial::robot::{Arm, DobotProtocol, Gripper, Link};
+use mial::safety::Limits;
+use mial::sim::camera::{SimCamera, View};
+use mial::sim::dobot_peer::DobotPeer;
+use mial::sim::{layout, SharedWorld, World};
+
+const MS: Duration = Duration::from_millis(1);
+
+fn config(ticks: u64, on_stop: Option<Gripper>) -> LoopConfig {
+    LoopConfig {
+        period: 200 * MS,
+        write_margin: 10 * MS,
+        max_consecutive_errors: 3,
+        limits: Limits { min: [150.0, -75.0, 5.0], max: [290.0, 75.0, 120.0], step_mm: [10.0, 10.0, 10.0] },
+        state_scale: 0.1,
+        on_stop,
+        start_gripper: Gripper::Open,
+        ticks: Some(ticks),
+        frame_timeout: 500 * MS,
+        warmup_ticks: 2,
+    }
+}
+
+struct Sim {
+    world: SharedWorld,
+    peer: DobotPeer,
+    arm: Arm,
+    camera: SimCamera,
+}
+
+fn sim() -> Sim {
+    let view = View::default();
+    let world = World::new([220.0, 0.0, 60.0], layout(3, 2, 1, &view)).shared();
+    let (ours, theirs) = serialport::TTYPort::pair().expect("a pseudo-terminal pair");
+    let peer = DobotPeer::spawn(Box::new(theirs), world.clone());
+    let link = Link::new(Box::new(ours), Box::new(DobotProtocol::default()), 200 * MS);
+    let camera = SimCamera::new(world.clone(), view, 32, 32);
+    Sim { world, peer, arm: Arm::new(link, Effector::Suction, 1), camera }
+}
+
+type Script = Box<dyn FnMut(u64, &[f32]) -> (Duration, [i32; 3], Gripper) + Send>;
+
+fn run(script: Script, cfg: &LoopConfig, stop: &AtomicBool) -> (Stats, Result<(), PipelineError>, World) {
+    let mut s = sim();
+    let clock = Arc::new(MockClock::new());
+    let brain = ScriptedBrain::new(clock.clone(), script);
+    let (stats, result) = pipeline::run(cfg, clock, Box::new(s.camera), Box::new(brain), &mut s.arm, stop, &mut |_| {});
+    s.peer.stop().unwrap();
+    let world = s.world.lock().unwrap().clone();
+    (stats, result, world)
+}
+
+/// +x every tick; tick 3 takes 250 ms (past its deadline), tick 7 takes 450 ms (it also
+/// swallows tick 8), the rest 40 ms.
+fn slow_ticks() -> Script {
+    Box::new(|call, _| {
+        let took = match call {
+            3 => 250 * MS,
+            7 => 450 * MS,
+            _ => 40 * MS,
+        };
+        (took, [1, 0, 0], Gripper::Open)
+    })
+}
+
+#[test]
+fn late_decisions_are_misses_and_are_never_sent() {
+    let (stats, result, world) = run(slow_ticks(), &config(12, Some(Gripper::Open)), &AtomicBool::new(false));
+    result.unwrap();
+    assert_eq!(stats.ticks, 12);
+    // Ticks 3 and 7 were late; tick 8 began while 7 was still being decided.
+    assert_eq!(stats.misses, 3, "{stats:?}");
+    assert_eq!(stats.commands, 9);
+    assert_eq!(stats.late_discarded, 2);
+    // Every sent command moved +10 mm in x, from 220 (capped at the box's 290).
+    assert_eq!(world.moves, 7);
+    assert_eq!(world.tip, [290.0, 0.0, 60.0]);
+}
+
+#[test]
+fn the_same_script_gives_the_same_run() {
+    let a = run(slow_ticks(), &config(12, None), &AtomicBool::new(false));
+    let b = run(slow_ticks(), &config(12, None), &AtomicBool::new(false));
+    assert_eq!((a.0.commands, a.0.misses, a.2.tip, a.2.moves), (b.0.commands, b.0.misses, b.2.tip, b.2.moves));
+}
+
+#[test]
+fn a_random_walk_policy_never_takes_the_arm_out_of_the_box() {
+    let mut rng = fastrand::Rng::with_seed(11);
+    let poses = Arc::new(Mutex::new(Vec::new()));
+    let seen = poses.clone();
+    let script: Script = Box::new(move |_, state| {
+        seen.lock().unwrap().push([state[0] * 10.0, state[1] * 10.0, state[2] * 10.0]);
+        (5 * MS, [rng.i32(-1..=1), rng.i32(-1..=1), rng.i32(-1..=1)], Gripper::Open)
+    });
+    let cfg = config(300, None);
+    let (stats, result, world) = run(script, &cfg, &AtomicBool::new(false));
+    result.unwrap();
+    assert_eq!(stats.misses, 0);
+    let poses = poses.lock().unwrap();
+    assert_eq!(poses.len(), 300);
+    assert!(poses.iter().chain([&world.tip]).all(|p| cfg.limits.contains(*p)), "left the box");
+    assert_eq!(world.alarms, 0);
+}
+
+#[test]
+fn a_stop_request_stops_the_arm_and_leaves_the_gripper_as_configured() {
+    for (on_stop, want) in [(Some(Gripper::Open), Gripper::Open), (None, Gripper::Closed)] {
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let script: Script = Box::new(move |call, _| {
+            if call == 4 {
+                // What Ctrl-C does (signal-hook sets this flag).
+                flag.store(true, std::sync::atomic::Ordering::Release);
+            }
+            (5 * MS, [0, 0, -1], Gripper::Closed)
+        });
+        let (stats, result, world) = run(script, &config(1000, on_stop), &stop);
+        result.unwrap();
+        assert_eq!(stats.ticks, 5, "stopped at the tick the flag was seen");
+        assert_eq!(world.gripper, want);
+    }
+}
+
+#[derive(Debug)]
+struct BrokenCamera;
+
+impl FrameSource for BrokenCamera {
+    fn describe(&self) -> String {
+        "broken".into()
+    }
+    fn size(&self) -> (usize, usize) {
+        (32, 32)
+    }
+    fn is_live(&self) -> bool {
+        false
+    }
+    fn grab(&mut self, _: &mut Frame, _: Duration) -> Result<(), CaptureError> {
+        Err(CaptureError::Timeout { source_name: "broken", timeout_ms: 1 })
+    }
+}
+
+#[test]
+fn repeated_camera_failures_stop_the_arm_with_the_gripper_open() {
+    let mut s = sim();
+    let clock = Arc::new(MockClock::new());
+    let brain = ScriptedBrain::new(clock.clone(), Box::new(|_, _: &[f32]| (MS, [1, 1, 1], Gripper::Closed)));
+    let (stats, result) = pipeline::run(
+        &config(50, Some(Gripper::Open)),
+        clock,
+        Box::new(BrokenCamera),
+        Box::new(brain),
+        &mut s.arm,
+        &AtomicBool::new(false),
+        &mut |_| {},
+    );
+    let e = result.unwrap_err();
+    assert!(matches!(e, PipelineError::Capture(CaptureError::Timeout { .. })), "{e}");
+    assert_eq!((stats.commands, stats.errors), (0, 3));
+    s.peer.stop().unwrap();
+    let w = s.world.lock().unwrap();
+    assert_eq!((w.moves, w.gripper), (0, Gripper::Open));
+}
+
+/// A camera that produces frames faster than the model reads them.
+struct FastCamera(u64);
+
+impl FrameSource for FastCamera {
+    fn describe(&self) -> String {
+        "fast".into()
+    }
+    fn size(&self) -> (usize, usize) {
+        (8, 8)
+    }
+    fn grab(&mut self, out: &mut Frame, now: Duration) -> Result<(), CaptureError> {
+        std::thread::sleep(Duration::from_micros(200));
+        (out.seq, out.captured_at) = (self.0, now);
+        self.0 += 1;
+        Ok(())
+    }
+}
+
+#[test]
+fn a_live_camera_faster_than_the_model_drops_stale_frames_and_counts_them() {
+    let mut s = sim();
+    let clock = Arc::new(MockClock::new());
+    let brain = ScriptedBrain::new(
+        clock.clone(),
+        Box::new(|_, _: &[f32]| {
+            std::thread::sleep(Duration::from_millis(3));
+            (MS, [0, 0, 0], Gripper::Open)
+        }),
+    );
+    let (stats, result) = pipeline::run(
+        &config(20, None),
+        clock,
+        Box::new(FastCamera(0)),
+        Box::new(brain),
+        &mut s.arm,
+        &AtomicBool::new(false),
+        &mut |_| {},
+    );
+    result.unwrap();
+    assert_eq!(stats.commands, 20);
+    assert!(stats.drops > 20, "drops {}", stats.drops);
+    s.peer.stop().unwrap();
+}
