@@ -19,8 +19,9 @@ static ALLOC: mial::telemetry::CountingAlloc = mial::telemetry::CountingAlloc;
 #[derive(Parser)]
 #[command(version, about, long_about = None, after_help = "Environment:\n  MIAL_LOCALIZE_KERNEL=scalar|avx2|avx512|neon|auto   force a localization kernel (default: auto, the best this CPU runs)")]
 struct Args {
+    /// What to do; without one, `mial` runs the simulated arm (`mial run`).
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
 }
 
 #[derive(Subcommand)]
@@ -166,7 +167,8 @@ fn parse_order(s: &str) -> Result<Order, String> {
 fn run(args: Args) -> Result<(), CliError> {
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
-    match args.command {
+    let command = args.command.unwrap_or(Command::Run { config: None, ticks: None, fast: false, json: false });
+    match command {
         Command::Inspect { bundle, json } => cli::inspect::run(&bundle, json, &mut out),
         Command::Infer { bundle, image, state, json, heatmap, order, temperature, seed } => {
             let opts = InferOptions { state, json, heatmap, order, temperature, seed };

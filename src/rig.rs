@@ -171,6 +171,8 @@ impl Rig {
             ticks,
             frame_timeout: Duration::from_millis(cam.timeout_ms),
             warmup_ticks: 5,
+            // Once a second: an alarm read costs a round trip (~2.5 ms at 115200 baud).
+            alarm_every: profile.control.rate_hz.ceil() as u64,
         };
         Ok(Rig { config, clock, source, brain, arm, sim })
     }

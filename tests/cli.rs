@@ -68,3 +68,34 @@ fn infer_on_a_missing_image_names_it() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/frame.png"));
 }
+
+#[test]
+fn run_drives_the_simulated_arm_and_reports_json() {
+    let out = mial().args(["run", "--ticks", "4", "--fast", "--json"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["ticks"], 4);
+    assert_eq!(v["commands"].as_u64().unwrap() + v["misses"].as_u64().unwrap(), 4);
+    assert_eq!(v["stopped_by"], "ticks");
+    let stages: Vec<&str> = v["stages"].as_array().unwrap().iter().map(|s| s["stage"].as_str().unwrap()).collect();
+    for want in ["capture", "vision", "localize", "policy", "command", "end_to_end"] {
+        assert!(stages.contains(&want), "{stages:?}");
+    }
+    assert!(v["sim"]["tip_mm"].is_array());
+}
+
+#[test]
+fn run_refuses_a_profile_naming_its_file_and_key() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bad = tmp.path().join("bad.toml");
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/firmware-config/sim.toml")).unwrap();
+    std::fs::write(&bad, text.replace("rate_hz = 5.0", "rate_hz = -5.0")).unwrap();
+    let out = mial().args(["run", "--ticks", "1", "--config"]).arg(&bad).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bad.toml") && err.contains("control.rate_hz"), "{err}");
+    let real = concat!(env!("CARGO_MANIFEST_DIR"), "/firmware-config/dobot-magician.toml");
+    let out = mial().args(["run", "--fast", "--config", real]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("control.clock"), "{err}");
+}

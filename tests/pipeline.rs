@@ -30,6 +30,7 @@ fn config(ticks: u64, on_stop: Option<Gripper>) -> LoopConfig {
         ticks: Some(ticks),
         frame_timeout: 500 * MS,
         warmup_ticks: 2,
+        alarm_every: 5,
     }
 }
 
@@ -216,4 +217,36 @@ fn a_live_camera_faster_than_the_model_drops_stale_frames_and_counts_them() {
     assert_eq!(stats.commands, 20);
     assert!(stats.drops > 20, "drops {}", stats.drops);
     s.peer.stop().unwrap();
+}
+
+#[test]
+fn an_arm_alarm_stops_the_loop_within_a_second() {
+    let mut s = sim();
+    let world = s.world.clone();
+    let clock = Arc::new(MockClock::new());
+    let brain = ScriptedBrain::new(clock.clone(), move |call, _: &[f32]| {
+        if call == 6 {
+            // What the Magician does when a joint hits its limit.
+            world.lock().unwrap().alarms |= mial::sim::ALARM_UNREACHABLE;
+        }
+        (MS, [0, 0, 0], Gripper::Closed)
+    });
+    let (stats, result) = pipeline::run(
+        &config(100, Some(Gripper::Open)),
+        clock,
+        Box::new(s.camera),
+        Box::new(brain),
+        &mut s.arm,
+        &AtomicBool::new(false),
+        &mut |_| {},
+    );
+    let e = result.unwrap_err();
+    assert!(
+        matches!(e, PipelineError::Robot(mial::robot::RobotError::Alarm(a)) if a == mial::sim::ALARM_UNREACHABLE),
+        "{e}"
+    );
+    // Raised during tick 6, seen at the next alarm read (every 5 ticks): tick 10.
+    assert_eq!(stats.ticks, 10);
+    s.peer.stop().unwrap();
+    assert_eq!(s.world.lock().unwrap().gripper, Gripper::Open);
 }

@@ -68,3 +68,27 @@ fn bgr_models_get_their_channels_swapped() {
     assert!(worst(&x[2 * plane..], &case.x[..plane]) < 1e-6);
     assert!(worst(&x[..plane], &case.x[..plane]) > 1e-2, "the planes must really differ for this to test anything");
 }
+
+#[test]
+fn a_crop_cuts_the_models_view_out_of_a_larger_frame() {
+    let (mut spec, cases) = spec_and_cases();
+    let case = &cases[0];
+    let (w, h) = (case.width, case.height);
+    // The golden image pasted at (5, 7) into a 64×50 frame of noise.
+    let (fw, fh) = (64, 50);
+    let mut rng = fastrand::Rng::with_seed(3);
+    let mut frame: Vec<u8> = (0..fw * fh * 3).map(|_| rng.u8(..)).collect();
+    for y in 0..h {
+        frame[((y + 7) * fw + 5) * 3..][..w * 3].copy_from_slice(&case.rgb[y * w * 3..][..w * 3]);
+    }
+    spec.crop = Some([5, 7, w, h]);
+    let pre = Preprocess::new(&spec);
+    let mut x = vec![0.0; case.x.len()];
+    pre.run(&frame, fw, fh, &mut x).unwrap();
+    let worst = x.iter().zip(&case.x).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+    assert!(worst < 1e-6, "against PyTorch's x of the uncropped image: {worst}");
+    // A crop reaching past the frame is refused, and the error says so.
+    spec.crop = Some([40, 7, w, h]);
+    let e = Preprocess::new(&spec).run(&frame, fw, fh, &mut x).unwrap_err().to_string();
+    assert!(e.contains("crop") && e.contains("64×50"), "{e}");
+}

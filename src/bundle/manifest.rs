@@ -40,6 +40,8 @@ pub(crate) struct RawInput {
     pub resize: String,
     pub mean: [f32; 3],
     pub std: [f32; 3],
+    /// [x, y, width, height] of the frame region the model sees, in frame pixels.
+    pub crop: Option<[u32; 4]>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -127,6 +129,9 @@ pub struct InputSpec {
     pub mean: [f32; 3],
     /// Per-channel divisor applied after the mean.
     pub std: [f32; 3],
+    /// The frame region `[x, y, width, height]` (pixels) cut out before the resize rule
+    /// applies; `None` takes the whole frame.
+    pub crop: Option<[usize; 4]>,
 }
 
 /// The spatial-softmax layer's learned parameters, folded into DESIGN.md's one formula.
@@ -264,6 +269,12 @@ impl Manifest {
             )?,
             mean: input.mean,
             std: input.std,
+            crop: match input.crop {
+                Some([_, _, 0, _] | [_, _, _, 0]) => {
+                    return Err(invalid(bundle, "input.crop", "width and height must be at least 1".into()))
+                }
+                c => c.map(|c| c.map(|v| v as usize)),
+            },
         };
         let localization = Self::validate_localization(bundle, raw.localization)?;
         let (heads, state_layout) = match raw.actions {

@@ -61,13 +61,16 @@ pub fn run(opts: &RunOptions, out: &mut impl Write) -> Result<(), CliError> {
     }
     if !opts.json {
         eprintln!(
-            "mial run: {} | {} | {} on {} | {:.1} Hz, {:?} clock | ready in {:.0} ms (Ctrl-C stops the arm)",
+            "mial run: {} | {} | {} on {} | {:.1} Hz, {} clock | ready in {:.0} ms (Ctrl-C stops the arm)",
             path.display(),
             rig.brain.engine_mut().manifest().name,
             rig.source.describe(),
             if profile.is_sim() { "the simulated Dobot (pseudo-terminal)" } else { &profile.robot.port },
             profile.control.rate_hz,
-            profile.control.clock,
+            match profile.control.clock {
+                crate::config::ClockKind::Real => "real",
+                crate::config::ClockKind::Fast => "fast",
+            },
             ready.as_secs_f64() * 1e3,
         );
     }

@@ -58,6 +58,8 @@ pub struct LoopConfig {
     pub frame_timeout: Duration,
     /// Ticks before allocation counting starts (tract and the OS warm up).
     pub warmup_ticks: u64,
+    /// Read the arm's alarms every this many ticks (an alarm stops the loop); 0 never.
+    pub alarm_every: u64,
 }
 
 /// Why the loop stopped with an error (the arm has been stopped).
@@ -92,6 +94,7 @@ struct Outcome {
     tick: u64,
     result: Result<Decision, OutcomeError>,
     capture_time: Duration,
+    turn: Duration,
     inference_allocs: u64,
 }
 
@@ -232,6 +235,7 @@ fn inference_loop(
     let mut last_seq = None;
     while let Ok(job) = job_rx.recv() {
         let allocs0 = thread_allocations();
+        let began = std::time::Instant::now();
         if !live {
             let _ = want_tx.try_send(());
         }
@@ -262,7 +266,8 @@ fn inference_loop(
             Err(e) => (Err(OutcomeError::Capture(e)), Duration::ZERO),
         };
         let inference_allocs = if job.tick >= warmup { thread_allocations() - allocs0 } else { 0 };
-        if outcome_tx.send(Outcome { tick: job.tick, result, capture_time, inference_allocs }).is_err() {
+        let turn = began.elapsed();
+        if outcome_tx.send(Outcome { tick: job.tick, result, capture_time, turn, inference_allocs }).is_err() {
             return;
         }
     }
@@ -292,6 +297,9 @@ fn control_loop(
         let write_by = tick_start + period - config.write_margin;
 
         let t0 = clock.now();
+        if config.alarm_every > 0 && tick % config.alarm_every == 0 {
+            arm.check_alarms()?;
+        }
         let state = arm.state()?;
         if !config.limits.contains(state.pose.xyz()) {
             let p = state.pose;
@@ -302,6 +310,7 @@ fn control_loop(
         // A decision still owed for an earlier (missed) tick: collect it if it has come.
         if let Some(owed) = in_flight {
             while let Ok(o) = outcome_rx.try_recv() {
+                stats.record(Stage::Inference, o.turn);
                 if o.tick == owed {
                     in_flight = None;
                 }
@@ -324,6 +333,7 @@ fn control_loop(
         };
         if let Some(o) = &decision {
             in_flight = None;
+            stats.record(Stage::Inference, o.turn);
             stats.inference_allocs += o.inference_allocs;
         }
 
@@ -406,7 +416,10 @@ fn wait_outcome(
         };
         match got {
             Some(o) if o.tick == tick => return Some(o),
-            Some(_) => stats.late_discarded += 1,
+            Some(o) => {
+                stats.record(Stage::Inference, o.turn);
+                stats.late_discarded += 1;
+            }
             None => return None,
         }
     }

@@ -19,6 +19,9 @@ pub enum Stage {
     Vision,
     /// SIMD localizer.
     Localize,
+    /// The inference thread's whole turn (wait for a frame, model), for every decision
+    /// including those that came too late — where to look when misses appear.
+    Inference,
     /// policy.onnx, all heads.
     Policy,
     /// Safety planning, encoding and the serial exchange of the command.
@@ -29,13 +32,14 @@ pub enum Stage {
 
 impl Stage {
     /// Every stage, in pipeline order.
-    pub const ALL: [Stage; 8] = [
+    pub const ALL: [Stage; 9] = [
         Stage::ArmState,
         Stage::Capture,
         Stage::Preprocess,
         Stage::Vision,
         Stage::Localize,
         Stage::Policy,
+        Stage::Inference,
         Stage::Command,
         Stage::EndToEnd,
     ];
@@ -49,6 +53,7 @@ impl Stage {
             Stage::Vision => "vision",
             Stage::Localize => "localize",
             Stage::Policy => "policy",
+            Stage::Inference => "inference_turn",
             Stage::Command => "command",
             Stage::EndToEnd => "end_to_end",
         }
