@@ -297,7 +297,7 @@ fn control_loop(
         let write_by = tick_start + period - config.write_margin;
 
         let t0 = clock.now();
-        if config.alarm_every > 0 && tick % config.alarm_every == 0 {
+        if config.alarm_every > 0 && tick.is_multiple_of(config.alarm_every) {
             arm.check_alarms()?;
         }
         let state = arm.state()?;
