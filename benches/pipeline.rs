@@ -10,7 +10,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use mial::capture::{Frame, FrameSource};
+use mial::capture::Frame;
 use mial::config::Profile;
 use mial::pipeline::Brain;
 use mial::rig::Rig;
