@@ -155,7 +155,12 @@ fn max_abs(a: &[f32], b: &[f32]) -> f32 {
 
 /// Runs every golden case of the bundle in `dir` through the runtime with `kernel`.
 pub fn check(dir: &Path, kernel: Kernel) -> Result<Parity, ParityError> {
-    let mut bundle = Bundle::open(dir)?;
+    Ok(check_bundle(dir, Bundle::open(dir)?, kernel)?.0)
+}
+
+/// Like [`check`] for a bundle already opened from `dir`, handing back the engine it built
+/// (warmed up by the golden cases) so a checked model can go straight into service.
+pub fn check_bundle(dir: &Path, mut bundle: Bundle, kernel: Kernel) -> Result<(Parity, Engine), ParityError> {
     let cases = load_cases(dir, &bundle.manifest)?;
     let mut localize_graph = bundle.localize.take();
     let mut engine = Engine::new(bundle, kernel, Sampling::Greedy);
@@ -185,5 +190,5 @@ pub fn check(dir: &Path, kernel: Kernel) -> Result<Parity, ParityError> {
             p.kernel_vs_graph = p.kernel_vs_graph.max(max_abs(&out.f, f_graph));
         }
     }
-    Ok(p)
+    Ok((p, engine))
 }

@@ -40,5 +40,6 @@ pub mod rig;
 pub mod robot;
 pub mod safety;
 pub mod sim;
+pub mod swap;
 pub mod synth;
 pub mod telemetry;

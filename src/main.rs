@@ -101,6 +101,11 @@ enum Command {
         /// Print one JSON object at the end (ticks, misses, drops, per-stage latencies).
         #[arg(long)]
         json: bool,
+        /// Swap in the bundle whenever its directory changes (checked, golden-tested and warmed
+        /// up off the hot threads; a failing bundle is refused and the running model keeps
+        /// the arm). SIGHUP does the same on demand, re-reading the profile's model.bundle.
+        #[arg(long)]
+        watch: bool,
     },
     /// Render synthetic data sets (mial owns all synthetic data; the trainer reads what it writes).
     #[command(subcommand)]
@@ -167,15 +172,16 @@ fn parse_order(s: &str) -> Result<Order, String> {
 fn run(args: Args) -> Result<(), CliError> {
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
-    let command = args.command.unwrap_or(Command::Run { config: None, ticks: None, fast: false, json: false });
+    let command =
+        args.command.unwrap_or(Command::Run { config: None, ticks: None, fast: false, json: false, watch: false });
     match command {
         Command::Inspect { bundle, json } => cli::inspect::run(&bundle, json, &mut out),
         Command::Infer { bundle, image, state, json, heatmap, order, temperature, seed } => {
             let opts = InferOptions { state, json, heatmap, order, temperature, seed };
             cli::infer::run(&bundle, &image, &opts, &mut out)
         }
-        Command::Run { config, ticks, fast, json } => {
-            cli::run::run(&cli::run::RunOptions { config, ticks, json, fast }, &mut out)
+        Command::Run { config, ticks, fast, json, watch } => {
+            cli::run::run(&cli::run::RunOptions { config, ticks, json, fast, watch }, &mut out)
         }
         Command::Bench { bundle, runs, json } => cli::bench::run(&bundle, runs, json, &mut out),
         Command::Synth(SynthCommand::Localization { split, n, seed, out: dir, size, png }) => {

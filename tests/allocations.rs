@@ -133,6 +133,7 @@ fn the_control_thread_allocates_nothing_per_tick_over_the_serial_link() {
         clock,
         Box::new(cam),
         Box::new(brain),
+        crossbeam_channel::never(),
         &mut arm,
         &AtomicBool::new(false),
         &mut |_| {},

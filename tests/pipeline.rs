@@ -57,7 +57,16 @@ fn run(script: Script, cfg: &LoopConfig, stop: &AtomicBool) -> (Stats, Result<()
     let mut s = sim();
     let clock = Arc::new(MockClock::new());
     let brain = ScriptedBrain::new(clock.clone(), script);
-    let (stats, result) = pipeline::run(cfg, clock, Box::new(s.camera), Box::new(brain), &mut s.arm, stop, &mut |_| {});
+    let (stats, result) = pipeline::run(
+        cfg,
+        clock,
+        Box::new(s.camera),
+        Box::new(brain),
+        crossbeam_channel::never(),
+        &mut s.arm,
+        stop,
+        &mut |_| {},
+    );
     s.peer.stop().unwrap();
     let world = s.world.lock().unwrap().clone();
     (stats, result, world)
@@ -163,6 +172,7 @@ fn repeated_camera_failures_stop_the_arm_with_the_gripper_open() {
         clock,
         Box::new(BrokenCamera),
         Box::new(brain),
+        crossbeam_channel::never(),
         &mut s.arm,
         &AtomicBool::new(false),
         &mut |_| {},
@@ -209,6 +219,7 @@ fn a_live_camera_faster_than_the_model_drops_stale_frames_and_counts_them() {
         clock,
         Box::new(FastCamera(0)),
         Box::new(brain),
+        crossbeam_channel::never(),
         &mut s.arm,
         &AtomicBool::new(false),
         &mut |_| {},
@@ -236,6 +247,7 @@ fn an_arm_alarm_stops_the_loop_within_a_second() {
         clock,
         Box::new(s.camera),
         Box::new(brain),
+        crossbeam_channel::never(),
         &mut s.arm,
         &AtomicBool::new(false),
         &mut |_| {},

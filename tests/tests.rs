@@ -19,4 +19,5 @@ mod policy;
 mod preprocess;
 mod robot_protocol;
 mod safety;
+mod swap;
 mod synth;

@@ -27,6 +27,8 @@ pub struct RunOptions {
     pub json: bool,
     /// Override `control.clock` with `fast` (simulation only).
     pub fast: bool,
+    /// Swap models when the bundle directory changes (SIGHUP always re-reads the profile).
+    pub watch: bool,
 }
 
 /// Finds the profile: the given path, or the default one in the working directory, or the
@@ -59,6 +61,26 @@ pub fn run(opts: &RunOptions, out: &mut impl Write) -> Result<(), CliError> {
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, stop.clone())?;
     }
+    let hup = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGHUP, hup.clone())?;
+    let (swap_tx, swap_rx) = crossbeam_channel::bounded(1);
+    let order = profile.model.order.as_deref().and_then(crate::localize::Order::from_name);
+    let contract = crate::swap::Contract::of(rig.brain.engine_mut().manifest(), (w, h), order);
+    let profile_path = path.clone();
+    // SIGHUP re-reads the profile, so a new `model.bundle` path takes effect.
+    let bundle_source: crate::swap::BundleSource = Box::new(move || {
+        let p = Profile::load(&profile_path).map_err(|e| e.to_string())?;
+        Ok(p.resolve(&p.model.bundle))
+    });
+    let _watcher = crate::swap::Watcher::spawn(
+        bundle_source,
+        contract,
+        crate::localize::Kernel::detect()?,
+        hup,
+        opts.watch,
+        swap_tx,
+        Box::new(|line| eprintln!("\nmial: {line}")),
+    );
     if !opts.json {
         eprintln!(
             "mial run: {} | {} | {} on {} | {:.1} Hz, {} clock | ready in {:.0} ms (Ctrl-C stops the arm)",
@@ -93,7 +115,7 @@ pub fn run(opts: &RunOptions, out: &mut impl Write) -> Result<(), CliError> {
         }
     };
     let Rig { config, clock, source, brain, mut arm, sim } = rig;
-    let (stats, result) = pipeline::run(&config, clock, source, Box::new(brain), &mut arm, &stop, &mut status);
+    let (stats, result) = pipeline::run(&config, clock, source, Box::new(brain), swap_rx, &mut arm, &stop, &mut status);
     let report = stats.report(config.warmup_ticks);
     let peer = sim.map(|(peer, world, _)| (peer.stop(), world));
     if json {
@@ -113,14 +135,15 @@ pub fn run(opts: &RunOptions, out: &mut impl Write) -> Result<(), CliError> {
         eprintln!();
         writeln!(
             out,
-            "ticks {}  commands {}  misses {}  queue-full holds {}  drops {}  late decisions discarded {}  errors {}",
+            "ticks {}  commands {}  misses {}  queue-full holds {}  drops {}  late decisions discarded {}  errors {}  swaps {}",
             report.ticks,
             report.commands,
             report.misses,
             report.queue_full,
             report.drops,
             report.late_discarded,
-            report.errors
+            report.errors,
+            report.swaps
         )?;
         writeln!(out, "{:<11} {:>7} {:>10} {:>10} {:>10}", "stage", "count", "p50 ms", "p99 ms", "max ms")?;
         for s in &report.stages {

@@ -92,6 +92,10 @@ struct Job {
 
 struct Outcome {
     tick: u64,
+    /// Which model decided: 0 the first, +1 per swap; with the swap's request time the
+    /// first time a new one decides.
+    generation: u64,
+    swapped: Option<std::time::Instant>,
     result: Result<Decision, OutcomeError>,
     capture_time: Duration,
     turn: Duration,
@@ -110,6 +114,7 @@ pub fn run(
     clock: Arc<dyn Clock>,
     source: Box<dyn FrameSource>,
     brain: Box<dyn Brain>,
+    swaps: Receiver<crate::swap::Prepared>,
     arm: &mut Arm,
     stop: &AtomicBool,
     status: &mut dyn FnMut(&Stats),
@@ -147,7 +152,9 @@ pub fn run(
         let warmup = config.warmup_ticks;
         std::thread::Builder::new()
             .name("mial-inference".into())
-            .spawn(move || inference_loop(brain, live, job_rx, frame_rx, want_tx, free_tx, outcome_tx, timeout, warmup))
+            .spawn(move || {
+                inference_loop(brain, swaps, live, job_rx, frame_rx, want_tx, free_tx, outcome_tx, timeout, warmup)
+            })
             .expect("spawning a thread")
     };
 
@@ -223,6 +230,7 @@ fn capture_loop(
 #[allow(clippy::too_many_arguments)]
 fn inference_loop(
     mut brain: Box<dyn Brain>,
+    swaps: Receiver<crate::swap::Prepared>,
     live: bool,
     job_rx: Receiver<Job>,
     frame_rx: Receiver<Result<Frame, CaptureError>>,
@@ -233,7 +241,17 @@ fn inference_loop(
     warmup: u64,
 ) {
     let mut last_seq = None;
+    let mut generation = 0;
+    let mut swapped = None;
     while let Ok(job) = job_rx.recv() {
+        // A frame boundary: the place to switch models. The old one is dropped on another
+        // thread so freeing its graphs costs this one nothing.
+        if let Ok(next) = swaps.try_recv() {
+            let old = std::mem::replace(&mut brain, next.brain);
+            let _ = std::thread::Builder::new().name("mial-drop".into()).spawn(move || drop(old));
+            generation += 1;
+            swapped = Some(next.requested_at);
+        }
         let allocs0 = thread_allocations();
         let began = std::time::Instant::now();
         if !live {
@@ -267,7 +285,16 @@ fn inference_loop(
         };
         let inference_allocs = if job.tick >= warmup { thread_allocations() - allocs0 } else { 0 };
         let turn = began.elapsed();
-        if outcome_tx.send(Outcome { tick: job.tick, result, capture_time, turn, inference_allocs }).is_err() {
+        let outcome = Outcome {
+            tick: job.tick,
+            generation,
+            swapped: swapped.take(),
+            result,
+            capture_time,
+            turn,
+            inference_allocs,
+        };
+        if outcome_tx.send(outcome).is_err() {
             return;
         }
     }
@@ -337,6 +364,13 @@ fn control_loop(
             stats.inference_allocs += o.inference_allocs;
         }
 
+        let mut first_of_new_model = None;
+        if let Some(o) = &decision {
+            if o.generation > stats.generation {
+                stats.generation = o.generation;
+                first_of_new_model = o.swapped;
+            }
+        }
         let decided = match decision.map(|o| (o.capture_time, o.result)) {
             Some((capture_time, Ok(d))) if clock.now() <= write_by => {
                 consecutive_errors = 0;
@@ -374,6 +408,10 @@ fn control_loop(
                 match arm.step(delta, d.gripper)? {
                     StepSent::Sent => stats.commands += 1,
                     StepSent::QueueFull => stats.queue_full += 1,
+                }
+                if let Some(asked) = first_of_new_model {
+                    stats.swaps += 1;
+                    stats.swap_time.record(asked.elapsed());
                 }
                 stats.record(Stage::Command, clock.now() - t1);
                 stats.record(Stage::EndToEnd, clock.now() - tick_start);

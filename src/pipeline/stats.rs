@@ -84,6 +84,12 @@ pub struct Stats {
     pub control_allocs: u64,
     /// Allocations on the inference thread after warm-up (tract, plus preprocess and localizer).
     pub inference_allocs: u64,
+    /// Models swapped in (counted at the new model's first command).
+    pub swaps: u64,
+    /// Generation of the model that decided last (0 = the first).
+    pub generation: u64,
+    /// Swap request → first command from the new model.
+    pub swap_time: Histogram,
     histograms: [Histogram; Stage::ALL.len()],
 }
 
@@ -101,6 +107,9 @@ impl Stats {
             errors: 0,
             control_allocs: 0,
             inference_allocs: 0,
+            swaps: 0,
+            generation: 0,
+            swap_time: Histogram::new(),
             histograms: std::array::from_fn(|_| Histogram::new()),
         }
     }
@@ -135,6 +144,8 @@ impl Stats {
             late_discarded: self.late_discarded,
             errors: self.errors,
             period_ms: ms(self.period),
+            swaps: self.swaps,
+            swap_ms_max: ms(self.swap_time.max()),
             control_allocs_per_tick: self.control_allocs as f64 / counted,
             inference_allocs_per_tick: self.inference_allocs as f64 / counted,
             stages: Stage::ALL
@@ -192,6 +203,10 @@ pub struct Report {
     pub errors: u64,
     /// Tick period, ms.
     pub period_ms: f64,
+    /// Models swapped in.
+    pub swaps: u64,
+    /// Longest swap (request → first command of the new model), ms.
+    pub swap_ms_max: f64,
     /// Mean allocations per tick on the control thread after warm-up.
     pub control_allocs_per_tick: f64,
     /// Mean allocations per tick on the inference thread after warm-up.

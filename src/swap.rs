@@ -1,0 +1,246 @@
+//! Changing models while the arm runs. A new bundle is opened (every file checksummed),
+//! checked against the running pipeline's contract (the camera frame it will get, the action
+//! heads, the state layout), run on its PyTorch golden pairs — which also warms it up — and
+//! only then handed to the inference thread, which switches at a frame boundary. All of it
+//! happens off the hot threads; a bundle failing any step is refused and the running model
+//! keeps driving the arm.
+//!
+//! [`Watcher`] turns the two triggers into swaps: SIGHUP (re-read the profile's bundle path)
+//! and, with `mial run --watch`, a change of the bundle directory's files (polled: a
+//! fingerprint of names, sizes and modification times every 250 ms, which needs no
+//! platform notification crate and cannot miss an event).
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant, SystemTime};
+
+use crossbeam_channel::Sender;
+
+use crate::bundle::{Bundle, BundleError, HeadSpec, Manifest};
+use crate::golden::{check_bundle, ParityError};
+use crate::localize::{Kernel, Order};
+use crate::pipeline::brain::{EngineBrain, HeadsMismatch};
+use crate::pipeline::Brain;
+
+/// What a replacement model must match.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Contract {
+    /// The camera frame size the pipeline delivers.
+    pub frame: (usize, usize),
+    /// Action heads (names and values, in order).
+    pub heads: Vec<HeadSpec>,
+    /// State layout.
+    pub state_layout: Vec<String>,
+    /// Preference-order override of the profile, applied to the new model too.
+    pub order: Option<Order>,
+}
+
+impl Contract {
+    /// The contract of a running bundle fed `frame`-sized images.
+    pub fn of(manifest: &Manifest, frame: (usize, usize), order: Option<Order>) -> Contract {
+        Contract { frame, heads: manifest.heads.clone(), state_layout: manifest.state_layout.clone(), order }
+    }
+}
+
+/// Why a bundle was refused.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SwapError {
+    /// It failed to open or verify (missing file, checksum, graph shapes).
+    #[error(transparent)]
+    Bundle(#[from] BundleError),
+    /// Its golden pairs could not be run.
+    #[error(transparent)]
+    Parity(#[from] ParityError),
+    /// Its golden pairs ran but did not match PyTorch's outputs.
+    #[error("{bundle}: golden parity fails (max |Δf| {df:.2e}, actions equal {equal}/{cases})")]
+    ParityMismatch {
+        /// Bundle directory.
+        bundle: PathBuf,
+        /// Largest keypoint difference.
+        df: f32,
+        /// Cases whose actions matched.
+        equal: usize,
+        /// Cases.
+        cases: usize,
+    },
+    /// It does not fit the running pipeline.
+    #[error("{bundle}: {what} differs from the running model's ({why})")]
+    Contract {
+        /// Bundle directory.
+        bundle: PathBuf,
+        /// Which part of the contract.
+        what: &'static str,
+        /// The two sides.
+        why: String,
+    },
+    /// Its heads are not the four the arm needs.
+    #[error(transparent)]
+    Heads(#[from] HeadsMismatch),
+}
+
+/// A checked model ready to drive the arm.
+pub struct Prepared {
+    /// The model.
+    pub brain: Box<dyn Brain>,
+    /// Its bundle's name.
+    pub name: String,
+    /// When the swap was asked for (swap time is measured from here to its first command).
+    pub requested_at: Instant,
+}
+
+impl std::fmt::Debug for Prepared {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Prepared").field("name", &self.name).finish()
+    }
+}
+
+/// Opens, checks and warms up the bundle in `dir` against `contract`.
+pub fn prepare(dir: &Path, contract: &Contract, kernel: Kernel, requested_at: Instant) -> Result<Prepared, SwapError> {
+    let bundle = Bundle::open(dir)?;
+    let m = &bundle.manifest;
+    let differs = |what, why: String| SwapError::Contract { bundle: dir.to_path_buf(), what, why };
+    if m.heads != contract.heads {
+        let names =
+            |h: &[HeadSpec]| h.iter().map(|h| format!("{}{:?}", h.name, h.values)).collect::<Vec<_>>().join(" ");
+        return Err(differs(
+            "the action space",
+            format!("new: [{}], running: [{}]", names(&m.heads), names(&contract.heads)),
+        ));
+    }
+    if m.state_layout != contract.state_layout {
+        return Err(differs(
+            "the state layout",
+            format!("new: {:?}, running: {:?}", m.state_layout, contract.state_layout),
+        ));
+    }
+    let input = &m.input;
+    let (fw, fh) = contract.frame;
+    let probe = crate::preprocess::Preprocess::new(input);
+    let mut x = vec![0.0; 3 * input.width * input.height];
+    if let Err(e) = probe.run(&vec![0; fw * fh * 3], fw, fh, &mut x) {
+        return Err(differs("the input", format!("the camera delivers {fw}×{fh}: {e}")));
+    }
+    let name = m.name.clone();
+    let (parity, mut engine) = check_bundle(dir, bundle, kernel)?;
+    if !parity.passes() {
+        return Err(SwapError::ParityMismatch {
+            bundle: dir.to_path_buf(),
+            df: parity.max_diff.f.max(parity.kernel_vs_graph),
+            equal: parity.actions_equal,
+            cases: parity.cases,
+        });
+    }
+    if let (Some(order), Some(loc)) = (contract.order, engine.localizer_mut()) {
+        loc.set_order(order).map_err(|e| differs("the preference order", e.to_string()))?;
+    }
+    let mut brain = EngineBrain::new(engine)?;
+    // One step at the camera's size, so the first tick after the swap runs warm.
+    let _ = brain.decide(&crate::capture::Frame::new(fw, fh), &vec![0.0; contract.state_layout.len()]);
+    Ok(Prepared { brain: Box::new(brain), name, requested_at })
+}
+
+/// Names, sizes and modification times of a directory's files, recursively.
+pub fn fingerprint(dir: &Path) -> Vec<(PathBuf, u64, Option<SystemTime>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&d) else { continue };
+        for e in entries.flatten() {
+            let Ok(meta) = e.metadata() else { continue };
+            if meta.is_dir() {
+                stack.push(e.path());
+            } else {
+                out.push((e.path(), meta.len(), meta.modified().ok()));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// Watches for swap triggers on its own thread.
+#[derive(Debug)]
+pub struct Watcher {
+    quit: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+/// Where the watcher finds the bundle to load: a fixed directory, or the profile's
+/// `model.bundle` re-read at each trigger.
+pub type BundleSource = Box<dyn FnMut() -> Result<PathBuf, String> + Send>;
+
+impl Watcher {
+    /// Starts watching. `hup` is set by SIGHUP; `watch` also polls the bundle directory.
+    /// Every outcome is reported to `log` (one line); prepared models go to `swaps`.
+    pub fn spawn(
+        mut bundle: BundleSource,
+        contract: Contract,
+        kernel: Kernel,
+        hup: Arc<AtomicBool>,
+        watch: bool,
+        swaps: Sender<Prepared>,
+        mut log: Box<dyn FnMut(String) + Send>,
+    ) -> Watcher {
+        let quit = Arc::new(AtomicBool::new(false));
+        let stop = quit.clone();
+        let thread = std::thread::Builder::new()
+            .name("mial-swap".into())
+            .spawn(move || {
+                let mut seen = bundle().map(|d| fingerprint(&d)).unwrap_or_default();
+                while !stop.load(Ordering::Acquire) {
+                    std::thread::sleep(Duration::from_millis(250));
+                    let hupped = hup.swap(false, Ordering::AcqRel);
+                    let dir = match bundle() {
+                        Ok(d) => d,
+                        Err(why) => {
+                            if hupped {
+                                log(format!("swap refused: {why}; the running model keeps the arm"));
+                            }
+                            continue;
+                        }
+                    };
+                    let now = fingerprint(&dir);
+                    let changed = watch && now != seen;
+                    if !(hupped || changed) {
+                        continue;
+                    }
+                    if changed {
+                        // Let a copy in progress finish: wait until two polls agree.
+                        std::thread::sleep(Duration::from_millis(250));
+                        if fingerprint(&dir) != now {
+                            continue;
+                        }
+                    }
+                    seen = now;
+                    let asked = Instant::now();
+                    match prepare(&dir, &contract, kernel, asked) {
+                        Ok(p) => {
+                            log(format!(
+                                "swap: {} ({}) checked in {:.0} ms; switching at the next frame",
+                                p.name,
+                                dir.display(),
+                                asked.elapsed().as_secs_f64() * 1e3
+                            ));
+                            if swaps.send(p).is_err() {
+                                return;
+                            }
+                        }
+                        Err(e) => log(format!("swap refused: {e}; the running model keeps the arm")),
+                    }
+                }
+            })
+            .expect("spawning a thread");
+        Watcher { quit, thread: Some(thread) }
+    }
+}
+
+impl Drop for Watcher {
+    fn drop(&mut self) {
+        self.quit.store(true, Ordering::Release);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}

@@ -1,0 +1,148 @@
+//! Swapping models under the running loop; refusing bundles that do not fit.
+
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use mial::bundle::Bundle;
+use mial::clock::FastClock;
+use mial::engine::Engine;
+use mial::localize::Kernel;
+use mial::pipeline::{self, EngineBrain, LoopConfig};
+use mial::policy::Sampling;
+use mial::robot::arm::Effector;
+use mial::robot::{Arm, DobotProtocol, Gripper, Link};
+use mial::safety::Limits;
+use mial::sim::camera::{SimCamera, View};
+use mial::sim::dobot_peer::DobotPeer;
+use mial::sim::{layout, World};
+use mial::swap::{prepare, Contract, SwapError, Watcher};
+
+use crate::util::{model, Scratch};
+
+const MS: Duration = Duration::from_millis(1);
+
+fn contract() -> Contract {
+    let b = Bundle::open(model("parity-score")).unwrap();
+    Contract::of(&b.manifest, (48, 32), None)
+}
+
+fn kernel() -> Kernel {
+    Kernel::detect().unwrap()
+}
+
+#[test]
+fn a_swap_under_the_running_loop_misses_no_deadline() {
+    let view = View::default();
+    let world = World::new([220.0, 0.0, 60.0], layout(4, 2, 1, &view)).shared();
+    let (ours, theirs) = serialport::TTYPort::pair().unwrap();
+    let peer = DobotPeer::spawn(Box::new(theirs), world.clone());
+    let mut arm =
+        Arm::new(Link::new(Box::new(ours), Box::new(DobotProtocol::default()), 200 * MS), Effector::Suction, 1);
+    let first = EngineBrain::new(Engine::new(Bundle::open(model("parity-score")).unwrap(), kernel(), Sampling::Greedy))
+        .unwrap();
+    let (tx, rx) = crossbeam_channel::bounded(1);
+    // Prepared on another thread while the loop runs, as the watcher does.
+    let loader = std::thread::spawn(move || {
+        std::thread::sleep(50 * MS);
+        let p = prepare(&model("parity-one-hot"), &contract(), kernel(), Instant::now()).unwrap();
+        tx.send(p).unwrap();
+    });
+    let cfg = LoopConfig {
+        period: 200 * MS,
+        write_margin: 10 * MS,
+        max_consecutive_errors: 3,
+        limits: Limits { min: [150.0, -75.0, 5.0], max: [290.0, 75.0, 120.0], step_mm: [10.0; 3] },
+        state_scale: 0.1,
+        on_stop: Some(Gripper::Open),
+        start_gripper: Gripper::Open,
+        ticks: Some(80),
+        frame_timeout: 500 * MS,
+        warmup_ticks: 2,
+        alarm_every: 5,
+    };
+    let camera = SimCamera::new(world, view, 48, 32);
+    let (stats, result) = pipeline::run(
+        &cfg,
+        Arc::new(FastClock::new()),
+        Box::new(camera),
+        Box::new(first),
+        rx,
+        &mut arm,
+        &AtomicBool::new(false),
+        &mut |_| {},
+    );
+    result.unwrap();
+    loader.join().unwrap();
+    peer.stop().unwrap();
+    assert_eq!((stats.ticks, stats.misses, stats.swaps, stats.generation), (80, 0, 1, 1), "{stats:?}");
+    assert!(stats.swap_time.max() > Duration::ZERO);
+}
+
+#[test]
+fn a_corrupt_bundle_is_refused() {
+    let s = Scratch::of("parity-one-hot");
+    let mut bytes = std::fs::read(s.path("vision.onnx")).unwrap();
+    bytes[100] ^= 1;
+    std::fs::write(s.path("vision.onnx"), bytes).unwrap();
+    let e = prepare(&s.dir, &contract(), kernel(), Instant::now()).unwrap_err();
+    assert!(matches!(e, SwapError::Bundle(_)) && e.to_string().contains("vision.onnx"), "{e}");
+}
+
+#[test]
+fn a_bundle_with_another_action_space_is_refused() {
+    let e = prepare(&model("loc-score-n32"), &contract(), kernel(), Instant::now()).unwrap_err();
+    assert!(matches!(e, SwapError::Contract { what: "the action space", .. }), "{e}");
+    let s = Scratch::of("parity-one-hot");
+    s.edit_manifest("name = \"gripper\"\nvalues = [0, 1]", "name = \"gripper\"\nvalues = [0, 2]");
+    let e = prepare(&s.dir, &contract(), kernel(), Instant::now()).unwrap_err();
+    assert!(e.to_string().contains("action space") && e.to_string().contains("gripper[0, 2]"), "{e}");
+}
+
+#[test]
+fn a_bundle_that_cannot_take_the_cameras_frames_is_refused() {
+    let b = Bundle::open(model("parity-score")).unwrap();
+    let other_camera = Contract::of(&b.manifest, (120, 120), None);
+    let e = prepare(&model("parity-one-hot"), &other_camera, kernel(), Instant::now()).unwrap_err();
+    assert!(matches!(e, SwapError::Contract { what: "the input", .. }) && e.to_string().contains("120×120"), "{e}");
+}
+
+#[test]
+fn a_bundle_failing_its_golden_pairs_is_refused() {
+    let s = Scratch::of("parity-one-hot");
+    let mut f = std::fs::read(s.path("golden/00/f.npy")).unwrap();
+    let n = f.len();
+    // The last f32 of f (little-endian): flip its exponent's low bit, a large change.
+    f[n - 1] ^= 0x01;
+    f[n - 2] ^= 0x80;
+    s.replace_rehashed("golden/00/f.npy", &f);
+    let e = prepare(&s.dir, &contract(), kernel(), Instant::now()).unwrap_err();
+    assert!(matches!(e, SwapError::ParityMismatch { .. }), "{e}");
+}
+
+#[test]
+fn the_watcher_refuses_a_broken_change_and_swaps_in_the_repaired_bundle() {
+    let s = Scratch::of("parity-one-hot");
+    let (tx, rx) = crossbeam_channel::bounded(1);
+    let (log_tx, log_rx) = crossbeam_channel::unbounded();
+    let dir = s.dir.clone();
+    let _w = Watcher::spawn(
+        Box::new(move || Ok(dir.clone())),
+        contract(),
+        kernel(),
+        Arc::new(AtomicBool::new(false)),
+        true,
+        tx,
+        Box::new(move |line| log_tx.send(line).unwrap()),
+    );
+    std::thread::sleep(300 * MS);
+    let good = std::fs::read(s.path("vision.onnx")).unwrap();
+    std::fs::write(s.path("vision.onnx"), b"not onnx").unwrap();
+    let line = log_rx.recv_timeout(Duration::from_secs(10)).unwrap();
+    assert!(line.contains("swap refused") && line.contains("vision.onnx"), "{line}");
+    assert!(rx.try_recv().is_err(), "nothing was swapped in");
+    std::fs::write(s.path("vision.onnx"), good).unwrap();
+    let p = rx.recv_timeout(Duration::from_secs(20)).unwrap();
+    assert_eq!(p.name, Bundle::open(&s.dir).unwrap().manifest.name);
+    assert!(log_rx.recv_timeout(Duration::from_secs(1)).unwrap().starts_with("swap: "));
+}
