@@ -108,7 +108,11 @@ enum OutcomeError {
 }
 
 /// Runs the loop until `ticks` are done, `stop` is set (Ctrl-C), or an error; the arm is
-/// stopped in every case. `status` sees the statistics after every tick.
+/// stopped in every case. `status` sees the statistics after every tick; models sent on
+/// `swaps` replace the running one at the next frame boundary.
+// Eight parts with eight owners (clock, camera, model, swap feed, arm, stop flag, status);
+// a struct around them would only rename the arguments.
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     config: &LoopConfig,
     clock: Arc<dyn Clock>,
