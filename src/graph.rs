@@ -162,3 +162,23 @@ impl Graph {
 pub fn f32_values(v: &Tensor) -> TractResult<&[f32]> {
     v.try_as_plain_ram()?.as_slice::<f32>()
 }
+
+/// Sets how many threads tract's matrix products may use (process-wide, before graphs run).
+/// Without the `multithread` feature, anything but 1 is refused.
+pub fn set_threads(n: usize) -> Result<(), String> {
+    #[cfg(feature = "multithread")]
+    {
+        use tract_linalg::multithread::{set_default_executor, set_threading_panel_threshold, Executor};
+        set_default_executor(if n <= 1 { Executor::SingleThread } else { Executor::multithread(n) });
+        // tract threads a product only above 64 panels; the paper trunk's convolutions are
+        // smaller than that, so the gate is lowered (MIAL_PANEL_THRESHOLD overrides, for tuning).
+        let panels = std::env::var("MIAL_PANEL_THRESHOLD").ok().and_then(|v| v.parse().ok()).unwrap_or(8);
+        set_threading_panel_threshold(panels);
+        Ok(())
+    }
+    #[cfg(not(feature = "multithread"))]
+    match n {
+        1 => Ok(()),
+        _ => Err(format!("MIAL_THREADS={n}: this mial was built without the `multithread` feature")),
+    }
+}

@@ -17,7 +17,7 @@ static ALLOC: mial::telemetry::CountingAlloc = mial::telemetry::CountingAlloc;
 /// mial runs multi-instance-aware imitation-learning policies (a CNN, a spatial softmax
 /// with a score map, an autoregressive MLP) exported from PyTorch to ONNX, with tract.
 #[derive(Parser)]
-#[command(version, about, long_about = None, after_help = "Environment:\n  MIAL_LOCALIZE_KERNEL=scalar|avx2|avx512|neon|auto   force a localization kernel (default: auto, the best this CPU runs)")]
+#[command(version, about, long_about = None, after_help = "Environment:\n  MIAL_LOCALIZE_KERNEL=scalar|avx2|avx512|neon|auto   force a localization kernel (default: auto, the best this CPU runs)\n  MIAL_THREADS=N   threads for tract's matrix products (needs the `multithread` feature; default 1)")]
 struct Args {
     /// What to do; without one, `mial` runs the simulated arm (`mial run`).
     #[command(subcommand)]
@@ -221,7 +221,15 @@ fn run(args: Args) -> Result<(), CliError> {
 }
 
 fn main() -> ExitCode {
-    match run(Args::parse()) {
+    let args = Args::parse();
+    if let Ok(n) = std::env::var("MIAL_THREADS") {
+        let set = n.parse().map_err(|_| format!("MIAL_THREADS={n}: not a number")).and_then(mial::graph::set_threads);
+        if let Err(e) = set {
+            eprintln!("mial: {e}");
+            return ExitCode::FAILURE;
+        }
+    }
+    match run(args) {
         Ok(()) => ExitCode::SUCCESS,
         // A closed pipe (`mial inspect … | head`) is not an error.
         Err(CliError::Io(e)) if e.kind() == std::io::ErrorKind::BrokenPipe => ExitCode::SUCCESS,

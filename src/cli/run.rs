@@ -98,7 +98,11 @@ pub fn run(opts: &RunOptions, out: &mut impl Write) -> Result<(), CliError> {
     }
     let mut last_print = Instant::now();
     let json = opts.json;
+    let mut first_command = None;
     let mut status = |s: &Stats| {
+        if s.commands > 0 && first_command.is_none() {
+            first_command = Some(started.elapsed());
+        }
         if !json && last_print.elapsed().as_millis() >= 250 {
             last_print = Instant::now();
             let e2e = s.histogram(Stage::EndToEnd);
@@ -121,6 +125,7 @@ pub fn run(opts: &RunOptions, out: &mut impl Write) -> Result<(), CliError> {
     if json {
         let mut doc = serde_json::to_value(&report).expect("a report serialises");
         doc["startup_ms"] = (ready.as_secs_f64() * 1e3).into();
+        doc["first_command_ms"] = first_command.map(|d| d.as_secs_f64() * 1e3).into();
         doc["stopped_by"] = match &result {
             Ok(()) if stop.load(std::sync::atomic::Ordering::Acquire) => "signal".into(),
             Ok(()) => "ticks".into(),
