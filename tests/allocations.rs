@@ -142,7 +142,8 @@ fn the_control_thread_allocates_nothing_per_tick_over_the_serial_link() {
     peer.stop().unwrap();
     assert_eq!(stats.commands, 60);
     assert_eq!(stats.control_allocs, 0, "allocations on the control thread after warm-up");
-    // The scripted model allocates nothing either, so the inference thread's count is the
-    // pipeline's own (channels, frame pool): zero.
-    assert_eq!(stats.inference_allocs, 0);
+    // The scripted model allocates nothing, so the inference thread's count is the pipeline's
+    // own hand-offs. crossbeam may grow a waker list the first time a channel blocks, which
+    // can fall after warm-up; what must not happen is an allocation per frame.
+    assert!(stats.inference_allocs <= 2, "{} allocations over 55 ticks", stats.inference_allocs);
 }

@@ -262,3 +262,69 @@ fn an_arm_alarm_stops_the_loop_within_a_second() {
     s.peer.stop().unwrap();
     assert_eq!(s.world.lock().unwrap().gripper, Gripper::Open);
 }
+
+/// The far end of the serial line answers every request with noise.
+fn garbage_peer(mut port: serialport::TTYPort) -> std::thread::JoinHandle<()> {
+    use std::io::{Read, Write};
+    std::thread::spawn(move || {
+        let _ = serialport::SerialPort::set_timeout(&mut port, 50 * MS);
+        let mut buf = [0u8; 64];
+        let mut rng = fastrand::Rng::with_seed(9);
+        for _ in 0..40 {
+            if let Ok(n) = port.read(&mut buf) {
+                let noise: Vec<u8> = (0..n * 2).map(|_| rng.u8(..)).collect();
+                let _ = port.write_all(&noise);
+            }
+        }
+    })
+}
+
+#[test]
+fn an_arm_that_answers_garbage_times_out_and_nothing_moves() {
+    let (ours, theirs) = serialport::TTYPort::pair().unwrap();
+    let peer = garbage_peer(theirs);
+    let mut arm =
+        Arm::new(Link::new(Box::new(ours), Box::new(DobotProtocol::default()), 30 * MS), Effector::Suction, 1);
+    let clock = Arc::new(MockClock::new());
+    let brain = ScriptedBrain::new(clock.clone(), |_, _: &[f32]| (MS, [1, 1, 1], Gripper::Closed));
+    let view = View::default();
+    let world = World::new([220.0, 0.0, 60.0], layout(3, 2, 1, &view)).shared();
+    let camera = SimCamera::new(world.clone(), view, 32, 32);
+    let (stats, result) = pipeline::run(
+        &config(10, Some(Gripper::Open)),
+        clock,
+        Box::new(camera),
+        Box::new(brain),
+        crossbeam_channel::never(),
+        &mut arm,
+        &AtomicBool::new(false),
+        &mut |_| {},
+    );
+    let e = result.unwrap_err();
+    assert!(matches!(e, PipelineError::Robot(mial::robot::RobotError::Timeout { .. })), "{e}");
+    assert_eq!((stats.ticks, stats.commands), (0, 0));
+    peer.join().unwrap();
+}
+
+#[test]
+fn an_arm_reported_outside_the_workspace_gets_no_motion() {
+    let mut s = sim();
+    s.world.lock().unwrap().tip = [300.0, 0.0, 60.0];
+    let clock = Arc::new(MockClock::new());
+    let brain = ScriptedBrain::new(clock.clone(), |_, _: &[f32]| (MS, [-1, 0, 0], Gripper::Open));
+    let (stats, result) = pipeline::run(
+        &config(10, Some(Gripper::Open)),
+        clock,
+        Box::new(s.camera),
+        Box::new(brain),
+        crossbeam_channel::never(),
+        &mut s.arm,
+        &AtomicBool::new(false),
+        &mut |_| {},
+    );
+    let e = result.unwrap_err();
+    assert!(matches!(e, PipelineError::Robot(mial::robot::RobotError::OutsideWorkspace { .. })), "{e}");
+    assert_eq!(stats.commands, 0);
+    s.peer.stop().unwrap();
+    assert_eq!(s.world.lock().unwrap().moves, 0);
+}
