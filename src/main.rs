@@ -82,12 +82,13 @@ enum Command {
     /// With no arguments, runs the simulated Dobot of firmware-config/sim.toml on the bundled
     /// model. Ctrl-C stops the arm and leaves the gripper as the profile's robot.on_stop says.
     /// A tick whose command is not ready before the next tick is a miss: the arm holds and the
-    /// late command is never sent.
+    /// late command is never sent. SIGHUP re-reads the profile and swaps in its bundle.
     ///
     /// Examples:
     ///   mial run                                   # simulated arm, live status, summary
     ///   mial run --ticks 10000 --fast --json       # faster than real time, one JSON object
     ///   mial run --config firmware-config/dobot-magician.toml
+    #[command(verbatim_doc_comment)]
     Run {
         /// Deployment profile (default: firmware-config/sim.toml).
         #[arg(long, value_name = "PROFILE.toml")]
