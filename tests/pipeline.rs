@@ -8,7 +8,7 @@ use std::time::Duration;
 use mial::capture::{CaptureError, Frame, FrameSource};
 use mial::clock::MockClock;
 use mial::pipeline::brain::ScriptedBrain;
-use mial::pipeline::{self, LoopConfig, PipelineError, Stats};
+use mial::pipeline::{self, Brain, LoopConfig, PipelineError, Stats};
 use mial::robot::arm::Effector;
 use mial::robot::{Arm, DobotProtocol, Gripper, Link};
 use mial::safety::Limits;
@@ -49,6 +49,18 @@ fn sim() -> Sim {
     let link = Link::new(Box::new(ours), Box::new(DobotProtocol::default()), 200 * MS);
     let camera = SimCamera::new(world.clone(), view, 32, 32);
     Sim { world, peer, arm: Arm::new(link, Effector::Suction, 1), camera }
+}
+
+/// Runs the loop with `brain` on `clock`, no swaps, no stop request.
+fn run_with(
+    cfg: &LoopConfig,
+    clock: Arc<MockClock>,
+    camera: impl FrameSource + 'static,
+    brain: impl Brain + 'static,
+    arm: &mut Arm,
+) -> (Stats, Result<(), PipelineError>) {
+    let never = crossbeam_channel::never();
+    pipeline::run(cfg, clock, Box::new(camera), Box::new(brain), never, arm, &AtomicBool::new(false), &mut |_| {})
 }
 
 type Script = Box<dyn FnMut(u64, &[f32]) -> (Duration, [i32; 3], Gripper) + Send>;
@@ -167,16 +179,7 @@ fn repeated_camera_failures_stop_the_arm_with_the_gripper_open() {
     let mut s = sim();
     let clock = Arc::new(MockClock::new());
     let brain = ScriptedBrain::new(clock.clone(), Box::new(|_, _: &[f32]| (MS, [1, 1, 1], Gripper::Closed)));
-    let (stats, result) = pipeline::run(
-        &config(50, Some(Gripper::Open)),
-        clock,
-        Box::new(BrokenCamera),
-        Box::new(brain),
-        crossbeam_channel::never(),
-        &mut s.arm,
-        &AtomicBool::new(false),
-        &mut |_| {},
-    );
+    let (stats, result) = run_with(&config(50, Some(Gripper::Open)), clock, BrokenCamera, brain, &mut s.arm);
     let e = result.unwrap_err();
     assert!(matches!(e, PipelineError::Capture(CaptureError::Timeout { .. })), "{e}");
     assert_eq!((stats.commands, stats.errors), (0, 3));
@@ -214,16 +217,7 @@ fn a_live_camera_faster_than_the_model_drops_stale_frames_and_counts_them() {
             (MS, [0, 0, 0], Gripper::Open)
         }),
     );
-    let (stats, result) = pipeline::run(
-        &config(20, None),
-        clock,
-        Box::new(FastCamera(0)),
-        Box::new(brain),
-        crossbeam_channel::never(),
-        &mut s.arm,
-        &AtomicBool::new(false),
-        &mut |_| {},
-    );
+    let (stats, result) = run_with(&config(20, None), clock, FastCamera(0), brain, &mut s.arm);
     result.unwrap();
     assert_eq!(stats.commands, 20);
     assert!(stats.drops > 20, "drops {}", stats.drops);
@@ -242,16 +236,7 @@ fn an_arm_alarm_stops_the_loop_within_a_second() {
         }
         (MS, [0, 0, 0], Gripper::Closed)
     });
-    let (stats, result) = pipeline::run(
-        &config(100, Some(Gripper::Open)),
-        clock,
-        Box::new(s.camera),
-        Box::new(brain),
-        crossbeam_channel::never(),
-        &mut s.arm,
-        &AtomicBool::new(false),
-        &mut |_| {},
-    );
+    let (stats, result) = run_with(&config(100, Some(Gripper::Open)), clock, s.camera, brain, &mut s.arm);
     let e = result.unwrap_err();
     assert!(
         matches!(e, PipelineError::Robot(mial::robot::RobotError::Alarm(a)) if a == mial::sim::ALARM_UNREACHABLE),
@@ -290,16 +275,7 @@ fn an_arm_that_answers_garbage_times_out_and_nothing_moves() {
     let view = View::default();
     let world = World::new([220.0, 0.0, 60.0], layout(3, 2, 1, &view)).shared();
     let camera = SimCamera::new(world.clone(), view, 32, 32);
-    let (stats, result) = pipeline::run(
-        &config(10, Some(Gripper::Open)),
-        clock,
-        Box::new(camera),
-        Box::new(brain),
-        crossbeam_channel::never(),
-        &mut arm,
-        &AtomicBool::new(false),
-        &mut |_| {},
-    );
+    let (stats, result) = run_with(&config(10, Some(Gripper::Open)), clock, camera, brain, &mut arm);
     let e = result.unwrap_err();
     assert!(matches!(e, PipelineError::Robot(mial::robot::RobotError::Timeout { .. })), "{e}");
     assert_eq!((stats.ticks, stats.commands), (0, 0));
@@ -312,16 +288,7 @@ fn an_arm_reported_outside_the_workspace_gets_no_motion() {
     s.world.lock().unwrap().tip = [300.0, 0.0, 60.0];
     let clock = Arc::new(MockClock::new());
     let brain = ScriptedBrain::new(clock.clone(), |_, _: &[f32]| (MS, [-1, 0, 0], Gripper::Open));
-    let (stats, result) = pipeline::run(
-        &config(10, Some(Gripper::Open)),
-        clock,
-        Box::new(s.camera),
-        Box::new(brain),
-        crossbeam_channel::never(),
-        &mut s.arm,
-        &AtomicBool::new(false),
-        &mut |_| {},
-    );
+    let (stats, result) = run_with(&config(10, Some(Gripper::Open)), clock, s.camera, brain, &mut s.arm);
     let e = result.unwrap_err();
     assert!(matches!(e, PipelineError::Robot(mial::robot::RobotError::OutsideWorkspace { .. })), "{e}");
     assert_eq!(stats.commands, 0);
