@@ -222,6 +222,9 @@ pub struct ControlConfig {
     /// Inference errors in a row before the loop stops the arm; default 5.
     #[serde(default = "default_max_errors")]
     pub max_consecutive_errors: u32,
+    /// On a serial link fault, stop the arm, hold and reconnect instead of exiting; default false.
+    #[serde(default)]
+    pub reconnect: bool,
 }
 
 /// `[safety]`.
@@ -334,6 +337,7 @@ fn default_control() -> ControlConfig {
         clock: default_clock(),
         write_margin_ms: default_margin(),
         max_consecutive_errors: default_max_errors(),
+        reconnect: false,
     }
 }
 fn default_seed() -> u64 {

@@ -173,6 +173,7 @@ impl Rig {
             warmup_ticks: 5,
             // Once a second: an alarm read costs a round trip (~2.5 ms at 115200 baud).
             alarm_every: profile.control.rate_hz.ceil() as u64,
+            reconnect: profile.control.reconnect,
         };
         Ok(Rig { config, clock, source, brain, arm, sim })
     }

@@ -126,6 +126,7 @@ fn the_control_thread_allocates_nothing_per_tick_over_the_serial_link() {
         frame_timeout: Duration::from_millis(500),
         warmup_ticks: 5,
         alarm_every: 5,
+        reconnect: false,
     };
     let cam = mial::sim::camera::SimCamera::new(world, view, 32, 32);
     let (stats, result) = mial::pipeline::run(

@@ -31,6 +31,7 @@ fn config(ticks: u64, on_stop: Option<Gripper>) -> LoopConfig {
         frame_timeout: 500 * MS,
         warmup_ticks: 2,
         alarm_every: 5,
+        reconnect: false,
     }
 }
 
@@ -294,4 +295,90 @@ fn an_arm_reported_outside_the_workspace_gets_no_motion() {
     assert_eq!(stats.commands, 0);
     s.peer.stop().unwrap();
     assert_eq!(s.world.lock().unwrap().moves, 0);
+}
+
+/// A serial port that can be "unplugged": every read and write fails while the flag is set.
+struct Unpluggable {
+    inner: serialport::TTYPort,
+    unplugged: Arc<AtomicBool>,
+}
+
+impl Unpluggable {
+    fn check(&self) -> std::io::Result<()> {
+        if self.unplugged.load(std::sync::atomic::Ordering::Acquire) {
+            return Err(std::io::Error::new(std::io::ErrorKind::BrokenPipe, "unplugged"));
+        }
+        Ok(())
+    }
+}
+
+impl std::io::Read for Unpluggable {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        self.check()?;
+        self.inner.read(buf)
+    }
+}
+
+impl std::io::Write for Unpluggable {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.check()?;
+        self.inner.write(buf)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+impl mial::robot::Port for Unpluggable {
+    fn set_read_timeout(&mut self, t: Duration) -> std::io::Result<()> {
+        mial::robot::Port::set_read_timeout(&mut self.inner, t)
+    }
+}
+
+#[test]
+fn with_reconnect_a_pulled_cable_holds_the_arm_and_the_loop_resumes_when_it_is_back() {
+    let view = View::default();
+    let world = World::new([220.0, 0.0, 60.0], layout(3, 2, 1, &view)).shared();
+    let (ours, theirs) = serialport::TTYPort::pair().unwrap();
+    let peer = DobotPeer::spawn(Box::new(theirs), world.clone());
+    let unplugged = Arc::new(AtomicBool::new(false));
+    let port = Unpluggable { inner: ours, unplugged: unplugged.clone() };
+    let mut arm =
+        Arm::new(Link::new(Box::new(port), Box::new(DobotProtocol::default()), 50 * MS), Effector::Suction, 1);
+    let clock = Arc::new(MockClock::new());
+    let brain = ScriptedBrain::new(clock.clone(), |call, _: &[f32]| {
+        (MS, [if call % 2 == 0 { 1 } else { -1 }, 0, 0], Gripper::Open)
+    });
+    let mut cfg = config(30, Some(Gripper::Open));
+    cfg.reconnect = true;
+    let moves_at_unplug = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let (w, at) = (world.clone(), moves_at_unplug.clone());
+    let mut status = |s: &Stats| match s.ticks {
+        8 => {
+            unplugged.store(true, std::sync::atomic::Ordering::Release);
+            at.store(w.lock().unwrap().moves, std::sync::atomic::Ordering::Release);
+        }
+        // Nothing reaches the arm while the cable is out.
+        9..=14 => assert_eq!(w.lock().unwrap().moves, at.load(std::sync::atomic::Ordering::Acquire)),
+        15 => unplugged.store(false, std::sync::atomic::Ordering::Release),
+        _ => {}
+    };
+    let camera = SimCamera::new(world.clone(), view, 32, 32);
+    let (stats, result) = pipeline::run(
+        &cfg,
+        clock,
+        Box::new(camera),
+        Box::new(brain),
+        crossbeam_channel::never(),
+        &mut arm,
+        &AtomicBool::new(false),
+        &mut status,
+    );
+    result.unwrap();
+    peer.stop().unwrap();
+    assert_eq!((stats.link_faults, stats.recoveries), (1, 1), "{stats:?}");
+    // Unplugged after tick 7, back after tick 14: tick 8 faults, 9..=14 stay down, 15 reconnects.
+    assert_eq!(stats.recovery_ticks_max, 7);
+    assert_eq!(stats.commands, 30 - 7);
+    assert!(cfg.limits.contains(world.lock().unwrap().tip));
 }

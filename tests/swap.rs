@@ -60,6 +60,7 @@ fn a_swap_under_the_running_loop_misses_no_deadline() {
         frame_timeout: 500 * MS,
         warmup_ticks: 2,
         alarm_every: 5,
+        reconnect: false,
     };
     let camera = SimCamera::new(world, view, 48, 32);
     let (stats, result) = pipeline::run(

@@ -60,6 +60,9 @@ pub struct LoopConfig {
     pub warmup_ticks: u64,
     /// Read the arm's alarms every this many ticks (an alarm stops the loop); 0 never.
     pub alarm_every: u64,
+    /// On a link fault (port gone, no reply, garbage), stop the arm as far as the link
+    /// allows, hold, and try to reconnect every tick, instead of ending the run.
+    pub reconnect: bool,
 }
 
 /// Why the loop stopped with an error (the arm has been stopped).
@@ -321,17 +324,54 @@ fn control_loop(
     let mut consecutive_errors = 0u32;
     let start = clock.now();
     let mut tick = 0u64;
+    let mut link_down_since: Option<u64> = None;
+    // A link fault either ends the run or, with `reconnect`, makes this tick a hold and
+    // marks the link down until a reconnect succeeds.
+    macro_rules! link {
+        ($call:expr) => {
+            match $call {
+                Ok(v) => v,
+                Err(e) if config.reconnect && e.is_link_fault() => {
+                    let _ = arm.stop(None);
+                    link_down_since = Some(tick);
+                    stats.link_faults += 1;
+                    stats.ticks += 1;
+                    status(stats);
+                    tick += 1;
+                    continue;
+                }
+                Err(e) => return Err(e.into()),
+            }
+        };
+    }
     while config.ticks.is_none_or(|n| tick < n) && !stop.load(Ordering::Acquire) {
         let tick_start = start + period * tick as u32;
         clock.sleep_until(tick_start);
+        if let Some(since) = link_down_since {
+            match arm.reconnect() {
+                Ok(()) => {
+                    stats.recoveries += 1;
+                    stats.recovery_ticks_max = stats.recovery_ticks_max.max(tick - since);
+                    link_down_since = None;
+                }
+                Err(e) if e.is_link_fault() => {
+                    stats.link_down_ticks += 1;
+                    stats.ticks += 1;
+                    status(stats);
+                    tick += 1;
+                    continue;
+                }
+                Err(e) => return Err(e.into()),
+            }
+        }
         let allocs0 = thread_allocations();
         let write_by = tick_start + period - config.write_margin;
 
         let t0 = clock.now();
         if config.alarm_every > 0 && tick.is_multiple_of(config.alarm_every) {
-            arm.check_alarms()?;
+            link!(arm.check_alarms());
         }
-        let state = arm.state()?;
+        let state = link!(arm.state());
         if !config.limits.contains(state.pose.xyz()) {
             let p = state.pose;
             return Err(RobotError::OutsideWorkspace { x: p.x, y: p.y, z: p.z }.into());
@@ -409,7 +449,7 @@ fn control_loop(
         match decided {
             Some(d) => {
                 let delta = config.limits.plan(state.pose.xyz(), d.steps)?;
-                match arm.step(delta, d.gripper)? {
+                match link!(arm.step(delta, d.gripper)) {
                     StepSent::Sent => stats.commands += 1,
                     StepSent::QueueFull => stats.queue_full += 1,
                 }
@@ -422,7 +462,7 @@ fn control_loop(
             }
             None => {
                 stats.misses += 1;
-                arm.hold()?;
+                link!(arm.hold());
             }
         }
         if tick >= config.warmup_ticks {

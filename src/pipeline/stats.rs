@@ -86,6 +86,14 @@ pub struct Stats {
     pub inference_allocs: u64,
     /// Models swapped in (counted at the new model's first command).
     pub swaps: u64,
+    /// Link faults (with `reconnect`): port errors, missing or garbled replies.
+    pub link_faults: u64,
+    /// Ticks spent with the link down, after the faulting tick.
+    pub link_down_ticks: u64,
+    /// Successful reconnects.
+    pub recoveries: u64,
+    /// Most ticks from a link fault to its reconnect.
+    pub recovery_ticks_max: u64,
     /// Generation of the model that decided last (0 = the first).
     pub generation: u64,
     /// Swap request → first command from the new model.
@@ -108,6 +116,10 @@ impl Stats {
             control_allocs: 0,
             inference_allocs: 0,
             swaps: 0,
+            link_faults: 0,
+            link_down_ticks: 0,
+            recoveries: 0,
+            recovery_ticks_max: 0,
             generation: 0,
             swap_time: Histogram::new(),
             histograms: std::array::from_fn(|_| Histogram::new()),
@@ -145,6 +157,9 @@ impl Stats {
             errors: self.errors,
             period_ms: ms(self.period),
             swaps: self.swaps,
+            link_faults: self.link_faults,
+            recoveries: self.recoveries,
+            recovery_ticks_max: self.recovery_ticks_max,
             swap_ms_max: ms(self.swap_time.max()),
             control_allocs_per_tick: self.control_allocs as f64 / counted,
             inference_allocs_per_tick: self.inference_allocs as f64 / counted,
@@ -205,6 +220,12 @@ pub struct Report {
     pub period_ms: f64,
     /// Models swapped in.
     pub swaps: u64,
+    /// Link faults.
+    pub link_faults: u64,
+    /// Reconnects.
+    pub recoveries: u64,
+    /// Most ticks from a link fault to its reconnect.
+    pub recovery_ticks_max: u64,
     /// Longest swap (request → first command of the new model), ms.
     pub swap_ms_max: f64,
     /// Mean allocations per tick on the control thread after warm-up.

@@ -70,6 +70,16 @@ impl Arm {
         Ok(())
     }
 
+    /// After a link fault: stop and clear whatever the arm still holds queued, restart the
+    /// queue, and check alarms (not cleared: an alarm raised meanwhile stops the loop).
+    pub fn reconnect(&mut self) -> Result<(), RobotError> {
+        self.link.call(Request::QueueForceStop)?;
+        self.link.call(Request::QueueClear)?;
+        self.link.call(Request::QueueStart)?;
+        self.last_queued = None;
+        self.check_alarms()
+    }
+
     /// Alarm bits; an error if any is raised.
     pub fn check_alarms(&mut self) -> Result<(), RobotError> {
         match self.link.call(Request::GetAlarms)? {

@@ -174,6 +174,14 @@ pub enum RobotError {
     },
 }
 
+impl RobotError {
+    /// A fault of the link (unplugged, silent, garbled) rather than of the arm itself: the
+    /// kind a reconnect can clear. Alarms and an arm outside its box are not.
+    pub fn is_link_fault(&self) -> bool {
+        matches!(self, RobotError::Io(_) | RobotError::Timeout { .. } | RobotError::Protocol(_))
+    }
+}
+
 impl From<io::Error> for RobotError {
     fn from(e: io::Error) -> Self {
         RobotError::Io(e.kind())

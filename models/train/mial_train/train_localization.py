@@ -30,7 +30,7 @@ SHARPNESS = 10.0
 
 
 class Net(nn.Module):
-    def __init__(self, method: str, size: int):
+    def __init__(self, method: str, size: int, sharpness: float = SHARPNESS, score_init: float = 0.0):
         super().__init__()
         self.trunk = Trunk(1)
         hg = size // 4
@@ -42,13 +42,13 @@ class Net(nn.Module):
             self.loc = Localizer(1, hg, hg, PRIORS[method])
             with torch.no_grad():
                 if self.loc.conv is None:
-                    self.loc.weight.fill_(SHARPNESS)
+                    self.loc.weight.fill_(sharpness)
                 else:
                     self.loc.conv.weight.zero_()
-                    self.loc.conv.weight[0, 0] = SHARPNESS
+                    self.loc.conv.weight[0, 0] = sharpness
                     self.loc.conv.bias.zero_()
                 if PRIORS[method] == "score":
-                    self.loc.score_weight.fill_(0.0)
+                    self.loc.score_weight.fill_(score_init)
 
     def forward(self, x):
         g = self.trunk(x)
@@ -101,6 +101,10 @@ def main(argv=None) -> int:
     ap.add_argument("--lr-loc", type=float, default=5e-2, help="Adam lr of the localization layer's few parameters")
     ap.add_argument("--score-weight", type=float,
                     help="freeze the score map's weight at this value (paper §III-F: the ordering is enforced, not learnt)")
+    ap.add_argument("--sharpness", type=float, default=SHARPNESS,
+                    help="initial 1x1 weight on g (fixed for the plain softmax)")
+    ap.add_argument("--score-init", type=float, default=0.0,
+                    help="initial score-map weight (learnt unless --score-weight freezes it)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=True)
@@ -111,7 +115,7 @@ def main(argv=None) -> int:
     x, y, raw, meta = load(a.data, a.n_train)
     size = meta["size"]
     val = load(a.val, 512) if a.val else None
-    net = Net(a.method, size)
+    net = Net(a.method, size, a.sharpness, a.score_init)
     if a.score_weight is not None:
         if a.method != "score":
             ap.error("--score-weight applies to --method score only")
