@@ -33,7 +33,7 @@ fn bench(c: &mut Criterion) {
             // Alternate the direction so the arm stays inside the box however long this runs.
             let sign = if p.x > 230.0 { -1 } else { 1 };
             let delta = limits.plan(p.xyz(), [sign * d.steps[0].abs().max(1), 0, 0]).unwrap();
-            rig.arm.step(delta, d.gripper).unwrap()
+            rig.arm.step(delta, d.gripper, None).unwrap()
         })
     });
     group.bench_function("model-only", |b| b.iter(|| rig.brain.decide(&frame, &[22.0, 0.0, 6.0, 0.0]).unwrap()));
@@ -42,7 +42,7 @@ fn bench(c: &mut Criterion) {
             let p = rig.arm.state().unwrap().pose;
             let sign = if p.x > 230.0 { -1 } else { 1 };
             let delta = limits.plan(p.xyz(), [sign, 0, 0]).unwrap();
-            rig.arm.step(delta, mial::robot::Gripper::Open).unwrap()
+            rig.arm.step(delta, mial::robot::Gripper::Open, None).unwrap()
         })
     });
     group.finish();

@@ -108,6 +108,32 @@ enum Command {
         #[arg(long)]
         watch: bool,
     },
+    /// Soak the loop on the simulated arm while faults are injected, and count what must not happen.
+    ///
+    /// Faults (windows of 3–12 ticks, seeded): camera stall, garbage frames, camera lost and
+    /// back; serial unplugged and back, garbage bytes, partial packets, late and missing
+    /// replies; an arm alarm; inference spikes past the deadline; a corrupt bundle offered for
+    /// swapping. Reports commands outside the box (counted by the simulated arm), steps cut
+    /// at the tick's end (never sent late), panics, ticks to recover after each fault, and
+    /// whether it ended safe.
+    /// Runs faster than real time on a small bundle (default models/parity-score).
+    Soak {
+        /// Ticks to run.
+        #[arg(long, default_value_t = 10_000)]
+        ticks: u64,
+        /// Comma-separated faults, or `all`.
+        #[arg(long, default_value = "all", value_parser = parse_faults)]
+        faults: std::vec::Vec<mial::sim::faults::Fault>,
+        /// Seed of the layout and the fault plan.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Bundle driving the arm.
+        #[arg(long)]
+        bundle: Option<PathBuf>,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// Render synthetic data sets (mial owns all synthetic data; the trainer reads what it writes).
     #[command(subcommand)]
     Synth(SynthCommand),
@@ -166,6 +192,21 @@ enum EvalCommand {
     },
 }
 
+fn parse_faults(s: &str) -> Result<std::vec::Vec<mial::sim::faults::Fault>, String> {
+    use mial::sim::faults::Fault;
+    if s == "all" {
+        return Ok(Fault::ALL.to_vec());
+    }
+    s.split(',')
+        .map(|n| {
+            Fault::from_name(n).ok_or_else(|| {
+                let names: std::vec::Vec<&str> = Fault::ALL.iter().map(|f| f.name()).collect();
+                format!("unknown fault `{n}`; expected `all` or some of {}", names.join(", "))
+            })
+        })
+        .collect()
+}
+
 fn parse_order(s: &str) -> Result<Order, String> {
     Order::from_name(s).ok_or_else(|| format!("expected one of {}", Order::NAMES.join(", ")))
 }
@@ -183,6 +224,17 @@ fn run(args: Args) -> Result<(), CliError> {
         }
         Command::Run { config, ticks, fast, json, watch } => {
             cli::run::run(&cli::run::RunOptions { config, ticks, json, fast, watch }, &mut out)
+        }
+        Command::Soak { ticks, faults, seed, bundle, json } => {
+            let bundle =
+                bundle.unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/parity-score"));
+            let opts = cli::soak::SoakOptions { ticks, faults, seed, bundle, json };
+            let report = cli::soak::run(&opts, &mut out)?;
+            let bad = report.outside_box + report.panics + report.unrecovered;
+            if bad > 0 || !report.safe_end || !report.errors.is_empty() {
+                return Err(CliError::Usage { flag: "soak", why: "a safety invariant failed (see the report)".into() });
+            }
+            Ok(())
         }
         Command::Bench { bundle, runs, json } => cli::bench::run(&bundle, runs, json, &mut out),
         Command::Synth(SynthCommand::Localization { split, n, seed, out: dir, size, png }) => {

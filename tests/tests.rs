@@ -19,5 +19,6 @@ mod policy;
 mod preprocess;
 mod robot_protocol;
 mod safety;
+mod soak;
 mod swap;
 mod synth;

@@ -5,6 +5,7 @@ pub mod eval;
 pub mod infer;
 pub mod inspect;
 pub mod run;
+pub mod soak;
 
 /// Any error a subcommand reports; `main` prints it and exits non-zero.
 #[derive(Debug, thiserror::Error)]
@@ -44,6 +45,9 @@ pub enum CliError {
     /// The profile is invalid.
     #[error(transparent)]
     Config(#[from] crate::config::ConfigError),
+    /// The bundle cannot drive an arm.
+    #[error(transparent)]
+    Heads(#[from] crate::pipeline::brain::HeadsMismatch),
     /// The loop stopped on an error (the arm was stopped).
     #[error(transparent)]
     Pipeline(#[from] crate::pipeline::PipelineError),

@@ -229,7 +229,9 @@ fn capture_loop(
             }
         }
         if fatal {
-            return;
+            // A lost camera may come back (a replugged USB device, a recovered driver);
+            // keep asking, slowly. The control loop stops the arm if it stays gone.
+            std::thread::sleep(Duration::from_millis(100));
         }
     }
 }
@@ -435,11 +437,6 @@ fn control_loop(
                         OutcomeError::Capture(c) => PipelineError::Capture(c),
                     });
                 }
-                if let OutcomeError::Capture(c) = e {
-                    if !c.is_transient() {
-                        return Err(PipelineError::Capture(c));
-                    }
-                }
                 None
             }
             None => None,
@@ -449,8 +446,9 @@ fn control_loop(
         match decided {
             Some(d) => {
                 let delta = config.limits.plan(state.pose.xyz(), d.steps)?;
-                match link!(arm.step(delta, d.gripper)) {
+                match link!(arm.step(delta, d.gripper, clock.wall_deadline(tick_start + period))) {
                     StepSent::Sent => stats.commands += 1,
+                    StepSent::Cut => stats.cut_late += 1,
                     StepSent::QueueFull => stats.queue_full += 1,
                 }
                 if let Some(asked) = first_of_new_model {

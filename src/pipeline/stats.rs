@@ -79,6 +79,9 @@ pub struct Stats {
     pub late_discarded: u64,
     /// Ticks whose model step or capture failed (held).
     pub errors: u64,
+    /// Steps cut short because the tick ended before all their packets were written (after
+    /// a slow reply): the rest was not sent, as it would have been late.
+    pub cut_late: u64,
     /// Allocations on the control thread after warm-up (hand-written stages: safety,
     /// encoding, serial I/O, histograms).
     pub control_allocs: u64,
@@ -113,6 +116,7 @@ impl Stats {
             drops: 0,
             late_discarded: 0,
             errors: 0,
+            cut_late: 0,
             control_allocs: 0,
             inference_allocs: 0,
             swaps: 0,
@@ -155,6 +159,7 @@ impl Stats {
             drops: self.drops,
             late_discarded: self.late_discarded,
             errors: self.errors,
+            cut_late: self.cut_late,
             period_ms: ms(self.period),
             swaps: self.swaps,
             link_faults: self.link_faults,
@@ -216,6 +221,8 @@ pub struct Report {
     pub late_discarded: u64,
     /// Failed ticks (model or camera).
     pub errors: u64,
+    /// Steps cut short at the end of their tick (the rest would have been late).
+    pub cut_late: u64,
     /// Tick period, ms.
     pub period_ms: f64,
     /// Models swapped in.

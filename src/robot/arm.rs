@@ -4,7 +4,7 @@
 //! remembered, the executing index is read each tick, and a new motion is only sent when
 //! fewer than `max_pending` motions are still waiting. A tick that cannot send is a hold.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use super::{Gripper, Link, Pose, Reply, Request, RobotError};
 
@@ -35,6 +35,9 @@ pub enum StepSent {
     Sent,
     /// The arm's queue was full: nothing was sent (a hold).
     QueueFull,
+    /// The tick ended before every part could be written (a slow reply to the move, say):
+    /// what was left was not sent, because it would have been late.
+    Cut,
 }
 
 /// The arm behind a [`Link`].
@@ -110,15 +113,28 @@ impl Arm {
 
     /// Sends one relative move (mm; skipped if zero) and the gripper state, unless the
     /// queue already holds `max_pending` commands. Deltas must already be safety-checked.
-    pub fn step(&mut self, delta: [f32; 3], gripper: Gripper) -> Result<StepSent, RobotError> {
+    /// Nothing is written after `send_by` (the end of the tick; `None`: no limit).
+    pub fn step(
+        &mut self,
+        delta: [f32; 3],
+        gripper: Gripper,
+        send_by: Option<Instant>,
+    ) -> Result<StepSent, RobotError> {
         if self.pending() >= self.max_pending {
             return Ok(StepSent::QueueFull);
+        }
+        let late = || send_by.is_some_and(|t| Instant::now() > t);
+        if late() {
+            return Ok(StepSent::Cut);
         }
         if delta != [0.0; 3] {
             let reply = self.link.call(Request::MoveBy { dx: delta[0], dy: delta[1], dz: delta[2] })?;
             self.note_queued(reply);
         }
         if gripper != self.gripper {
+            if late() {
+                return Ok(StepSent::Cut);
+            }
             self.set_gripper(gripper)?;
         }
         Ok(StepSent::Sent)

@@ -14,6 +14,7 @@ use std::time::Duration;
 use super::SharedWorld;
 use crate::robot::dobot::{frame, id, Frame, Parser, PTP_MOVL_INC};
 use crate::robot::{Gripper, Port};
+use crate::safety::Limits;
 
 /// A running simulated Dobot.
 #[derive(Debug)]
@@ -29,6 +30,8 @@ pub struct PeerStats {
     pub requests: u64,
     /// Bytes skipped while resynchronising on garbage.
     pub skipped: u64,
+    /// Moves whose target lay outside the workspace box the peer was told to watch.
+    pub outside_box: u64,
 }
 
 struct Queue {
@@ -36,11 +39,19 @@ struct Queue {
     next_index: u64,
     executed: u64,
     pending: Vec<Frame>,
+    limits: Option<Limits>,
+    outside_box: u64,
 }
 
 impl DobotPeer {
     /// Serves `port` from a thread until [`DobotPeer::stop`].
-    pub fn spawn(mut port: Box<dyn Port>, world: SharedWorld) -> DobotPeer {
+    pub fn spawn(port: Box<dyn Port>, world: SharedWorld) -> DobotPeer {
+        DobotPeer::spawn_watching(port, world, None)
+    }
+
+    /// Like [`DobotPeer::spawn`], also counting every move whose target leaves `limits`
+    /// (an independent check of the runtime's safety box, made where the bytes arrive).
+    pub fn spawn_watching(mut port: Box<dyn Port>, world: SharedWorld, limits: Option<Limits>) -> DobotPeer {
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
         let thread = std::thread::Builder::new()
@@ -48,7 +59,8 @@ impl DobotPeer {
             .spawn(move || {
                 port.set_read_timeout(Duration::from_millis(20))?;
                 let mut parser = Parser::new();
-                let mut queue = Queue { running: false, next_index: 1, executed: 0, pending: Vec::new() };
+                let mut queue =
+                    Queue { running: false, next_index: 1, executed: 0, pending: Vec::new(), limits, outside_box: 0 };
                 let mut stats = PeerStats::default();
                 let mut buf = [0u8; 256];
                 while !flag.load(Ordering::Acquire) {
@@ -71,6 +83,7 @@ impl DobotPeer {
                         }
                     }
                     stats.skipped = parser.skipped;
+                    stats.outside_box = queue.outside_box;
                 }
                 Ok(stats)
             })
@@ -91,11 +104,15 @@ impl Drop for DobotPeer {
     }
 }
 
-fn run_queued(cmd: &Frame, world: &SharedWorld) {
+fn run_queued(cmd: &Frame, world: &SharedWorld, limits: Option<&Limits>, outside: &mut u64) {
     let mut w = world.lock().expect("world lock");
     match cmd.id {
         id::SET_PTP_CMD if cmd.params.first() == Some(&PTP_MOVL_INC) && cmd.params.len() >= 17 => {
             let f = |i: usize| f32::from_le_bytes(cmd.params[1 + 4 * i..5 + 4 * i].try_into().expect("4 bytes"));
+            let target = [w.tip[0] + f(0), w.tip[1] + f(1), w.tip[2] + f(2)];
+            if limits.is_some_and(|l| !l.contains(target)) {
+                *outside += 1;
+            }
             w.move_by([f(0), f(1), f(2)]);
         }
         id::END_EFFECTOR_SUCTION_CUP | id::END_EFFECTOR_GRIPPER if cmd.params.len() >= 2 => {
@@ -109,7 +126,7 @@ fn run_queued(cmd: &Frame, world: &SharedWorld) {
 fn drain(queue: &mut Queue, world: &SharedWorld) {
     if queue.running {
         for cmd in queue.pending.drain(..) {
-            run_queued(&cmd, world);
+            run_queued(&cmd, world, queue.limits.as_ref(), &mut queue.outside_box);
             queue.executed += 1;
         }
     }

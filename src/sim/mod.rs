@@ -7,6 +7,7 @@
 
 pub mod camera;
 pub mod dobot_peer;
+pub mod faults;
 
 use std::sync::{Arc, Mutex};
 

@@ -1,0 +1,250 @@
+//! `mial soak`: the loop on the simulated arm for many ticks while the plan in
+//! [`crate::sim::faults`] breaks the camera, the cable, the replies, the arm and the model,
+//! counting what must never happen (commands outside the box, late commands, panics) and
+//! how many ticks the loop needs to command again after each fault clears.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use super::CliError;
+use crate::bundle::Bundle;
+use crate::clock::FastClock;
+use crate::config::Profile;
+use crate::engine::Engine;
+use crate::localize::Kernel;
+use crate::pipeline::{self, EngineBrain, LoopConfig, PipelineError, Stats};
+use crate::policy::Sampling;
+use crate::robot::arm::Effector;
+use crate::robot::{Arm, DobotProtocol, Gripper, Link, RobotError};
+use crate::sim::camera::{SimCamera, View};
+use crate::sim::dobot_peer::DobotPeer;
+use crate::sim::faults::{Fault, FaultyBrain, FaultyCamera, FaultyPort, Plan};
+use crate::sim::{layout, World, ALARM_UNREACHABLE};
+
+/// Options of `mial soak`.
+#[derive(Debug, Clone)]
+pub struct SoakOptions {
+    /// Ticks to run.
+    pub ticks: u64,
+    /// Faults to inject.
+    pub faults: Vec<Fault>,
+    /// Seed of the layout and the fault plan.
+    pub seed: u64,
+    /// Bundle driving the arm (a small one, so the soak runs far faster than real time).
+    pub bundle: PathBuf,
+    /// Print one JSON object.
+    pub json: bool,
+}
+
+/// What a soak measured.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct SoakReport {
+    /// Ticks run.
+    pub ticks: u64,
+    /// Fault windows opened, by fault.
+    pub windows: BTreeMap<&'static str, u64>,
+    /// Commands sent.
+    pub commands: u64,
+    /// Deadline misses (holds).
+    pub misses: u64,
+    /// Moves whose target left the workspace box, counted by the simulated arm (must be 0).
+    pub outside_box: u64,
+    /// Steps whose last packets were not sent because their tick had ended (a late command is
+    /// never written: this counts the times that rule had to act).
+    pub cut_late: u64,
+    /// Pipeline threads that panicked (must be 0).
+    pub panics: u64,
+    /// Times an alarm stopped the loop (each then cleared, as an operator would).
+    pub alarm_stops: u64,
+    /// Corrupt bundles offered and refused.
+    pub swaps_refused: u64,
+    /// Link faults and reconnects.
+    pub link_faults: u64,
+    /// Reconnects.
+    pub recoveries: u64,
+    /// Largest number of ticks from a fault's end to the next command, by fault.
+    pub recovery_ticks_max: BTreeMap<&'static str, u64>,
+    /// Windows after which no command came before the next fault (must be 0).
+    pub unrecovered: u64,
+    /// Whether the run ended with the arm stopped, the gripper open and the tip in the box.
+    pub safe_end: bool,
+    /// Other errors that ended a segment early.
+    pub errors: Vec<String>,
+    /// Wall time, s.
+    pub wall_s: f64,
+}
+
+fn corrupt_copy(bundle: &Path, to: &Path) -> std::io::Result<()> {
+    std::fs::create_dir_all(to)?;
+    for e in std::fs::read_dir(bundle)? {
+        let e = e?;
+        if e.file_type()?.is_file() {
+            std::fs::copy(e.path(), to.join(e.file_name()))?;
+        }
+    }
+    let onnx = to.join("vision.onnx");
+    let mut bytes = std::fs::read(&onnx)?;
+    bytes.truncate(bytes.len() / 2);
+    std::fs::write(onnx, bytes)
+}
+
+/// Runs the soak.
+pub fn run(opts: &SoakOptions, out: &mut impl Write) -> Result<SoakReport, CliError> {
+    let started = Instant::now();
+    let profile = Profile::load(&super::run::find_profile(None))?;
+    let limits = profile.limits();
+    let bundle = Bundle::open(&opts.bundle)?;
+    let (w, h) = (bundle.manifest.input.width, bundle.manifest.input.height);
+    let contract = crate::swap::Contract::of(&bundle.manifest, (w, h), None);
+    let kernel = Kernel::detect()?;
+    let plan = Plan::random(opts.seed, opts.ticks, &opts.faults);
+    let mut report = SoakReport::default();
+    for win in &plan.windows {
+        *report.windows.entry(win.fault.name()).or_default() += 1;
+    }
+    let bad_bundle = std::env::temp_dir().join(format!("mial-soak-bad-{}", std::process::id()));
+    corrupt_copy(&opts.bundle, &bad_bundle)?;
+
+    let view = View::default();
+    let world = World::new(profile.sim.home, layout(opts.seed, 2, 2, &view)).shared();
+    let (ours, theirs) = serialport::TTYPort::pair()
+        .map_err(|e| CliError::Usage { flag: "soak", why: format!("no pseudo-terminal: {e}") })?;
+    let peer = DobotPeer::spawn_watching(Box::new(theirs), world.clone(), Some(limits));
+    let reply_timeout = Duration::from_millis(profile.robot.reply_timeout_ms);
+    let port = FaultyPort { inner: ours, plan: plan.clone(), rng: fastrand::Rng::with_seed(opts.seed), reply_timeout };
+    let mut arm =
+        Arm::new(Link::new(Box::new(port), Box::new(DobotProtocol::default()), reply_timeout), Effector::Suction, 1);
+    let config = LoopConfig {
+        period: Duration::from_secs_f64(1.0 / profile.control.rate_hz),
+        write_margin: Duration::from_millis(profile.control.write_margin_ms),
+        // Hold through camera and model faults instead of ending the run: the soak is about
+        // what the loop does while they last.
+        max_consecutive_errors: u32::MAX,
+        limits,
+        state_scale: profile.model.state_scale,
+        on_stop: Some(Gripper::Open),
+        start_gripper: Gripper::Open,
+        ticks: None,
+        frame_timeout: Duration::from_millis(profile.camera.timeout_ms),
+        warmup_ticks: 5,
+        alarm_every: profile.control.rate_hz.ceil() as u64,
+        reconnect: true,
+    };
+    let tick = plan.tick();
+    let refused = Arc::new(Mutex::new(0u64));
+    let mut base = 0u64;
+    let mut recovery: BTreeMap<&'static str, u64> = BTreeMap::new();
+    let mut next_window = 0usize; // first window whose recovery is not settled
+    let mut last_commands_total = 0u64;
+    while base < opts.ticks {
+        let brain = EngineBrain::new(Engine::new(Bundle::open(&opts.bundle)?, kernel, Sampling::Greedy))?;
+        let brain = FaultyBrain { inner: brain, plan: plan.clone(), spike: config.period + Duration::from_millis(20) };
+        let camera = FaultyCamera { inner: SimCamera::new(world.clone(), view, w, h), plan: plan.clone() };
+        let cfg = LoopConfig { ticks: Some(opts.ticks - base), ..config.clone() };
+        let stop = AtomicBool::new(false);
+        let mut entered = None;
+        let commands_before = last_commands_total;
+        let mut status = |s: &Stats| {
+            let t = base + s.ticks;
+            tick.store(t, Ordering::Release);
+            let total = commands_before + s.commands;
+            // A command this tick settles every window that has ended.
+            if total > last_commands_total {
+                while let Some(win) = plan.windows.get(next_window).filter(|w| w.end <= t) {
+                    let r = recovery.entry(win.fault.name()).or_default();
+                    *r = (*r).max(t - win.end);
+                    next_window += 1;
+                }
+                last_commands_total = total;
+            }
+            // A window that began before the previous one's recovery: that one never recovered.
+            while plan.windows.get(next_window + 1).is_some_and(|w| w.start <= t) {
+                report.unrecovered += 1;
+                next_window += 1;
+            }
+            if let Some(f) = plan.active() {
+                if entered != Some(t) && plan.windows.iter().any(|w| w.start == t) {
+                    entered = Some(t);
+                    match f {
+                        Fault::ArmAlarm => world.lock().expect("world lock").alarms |= ALARM_UNREACHABLE,
+                        Fault::BadSwap => {
+                            let (dir, c, n) = (bad_bundle.clone(), contract.clone(), refused.clone());
+                            std::thread::spawn(move || {
+                                if crate::swap::prepare(&dir, &c, kernel, Instant::now()).is_err() {
+                                    *n.lock().expect("counter lock") += 1;
+                                }
+                            });
+                        }
+                        _ => {}
+                    }
+                }
+            }
+            if !opts.json && s.ticks.is_multiple_of(200) {
+                eprint!(
+                    "\rsoak: tick {t}/{}  commands {total}  misses {}  faults open: {:<16}",
+                    opts.ticks,
+                    s.misses,
+                    plan.active().map_or("none", Fault::name)
+                );
+            }
+        };
+        let (stats, result) = pipeline::run(
+            &cfg,
+            Arc::new(FastClock::new()),
+            Box::new(camera),
+            Box::new(brain),
+            crossbeam_channel::never(),
+            &mut arm,
+            &stop,
+            &mut status,
+        );
+        report.commands += stats.commands;
+        report.misses += stats.misses;
+        report.cut_late += stats.cut_late;
+        report.link_faults += stats.link_faults;
+        report.recoveries += stats.recoveries;
+        base += stats.ticks.max(1);
+        match result {
+            Ok(()) => {}
+            Err(PipelineError::Robot(RobotError::Alarm(_))) => {
+                report.alarm_stops += 1;
+                // The loop stopped the arm with the gripper open; the operator clears the alarm.
+                let mut w = world.lock().expect("world lock");
+                if w.gripper != Gripper::Open {
+                    report.errors.push(format!("tick {base}: alarm stop left the gripper closed"));
+                }
+                w.alarms = 0;
+            }
+            Err(PipelineError::Panicked(what)) => {
+                report.panics += 1;
+                report.errors.push(format!("tick {base}: {what} thread panicked"));
+            }
+            Err(e) => report.errors.push(format!("tick {base}: {e}")),
+        }
+    }
+    if !opts.json {
+        eprintln!();
+    }
+    std::thread::sleep(Duration::from_millis(300)); // let a last swap check finish
+    let peer_stats = peer.stop()?;
+    report.outside_box = peer_stats.outside_box;
+    report.swaps_refused = *refused.lock().expect("counter lock");
+    report.recovery_ticks_max = recovery;
+    report.ticks = base.min(opts.ticks);
+    {
+        let w = world.lock().expect("world lock");
+        report.safe_end = w.gripper == Gripper::Open && limits.contains(w.tip);
+    }
+    let _ = std::fs::remove_dir_all(&bad_bundle);
+    report.wall_s = started.elapsed().as_secs_f64();
+    if opts.json {
+        writeln!(out, "{}", serde_json::to_string(&report).expect("a report serialises"))?;
+    } else {
+        writeln!(out, "{}", serde_json::to_string_pretty(&report).expect("a report serialises"))?;
+    }
+    Ok(report)
+}
