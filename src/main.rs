@@ -130,6 +130,9 @@ enum Command {
         /// Bundle driving the arm.
         #[arg(long)]
         bundle: Option<PathBuf>,
+        /// Tick rate in Hz (default: the sim profile's).
+        #[arg(long)]
+        rate: Option<f64>,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -225,10 +228,13 @@ fn run(args: Args) -> Result<(), CliError> {
         Command::Run { config, ticks, fast, json, watch } => {
             cli::run::run(&cli::run::RunOptions { config, ticks, json, fast, watch }, &mut out)
         }
-        Command::Soak { ticks, faults, seed, bundle, json } => {
+        Command::Soak { ticks, faults, seed, bundle, rate, json } => {
             let bundle =
                 bundle.unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/parity-score"));
-            let opts = cli::soak::SoakOptions { ticks, faults, seed, bundle, json };
+            if rate.is_some_and(|r| !(r > 0.0 && r <= 1000.0)) {
+                return Err(CliError::Usage { flag: "--rate", why: "must be in (0, 1000] Hz".into() });
+            }
+            let opts = cli::soak::SoakOptions { ticks, faults, seed, bundle, rate_hz: rate, json };
             let report = cli::soak::run(&opts, &mut out)?;
             let bad = report.outside_box + report.panics + report.unrecovered;
             if bad > 0 || !report.safe_end || !report.errors.is_empty() {

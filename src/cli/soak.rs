@@ -36,6 +36,8 @@ pub struct SoakOptions {
     pub seed: u64,
     /// Bundle driving the arm (a small one, so the soak runs far faster than real time).
     pub bundle: PathBuf,
+    /// Tick rate (default: the sim profile's, 5 Hz).
+    pub rate_hz: Option<f64>,
     /// Print one JSON object.
     pub json: bool,
 }
@@ -119,7 +121,7 @@ pub fn run(opts: &SoakOptions, out: &mut impl Write) -> Result<SoakReport, CliEr
     let mut arm =
         Arm::new(Link::new(Box::new(port), Box::new(DobotProtocol::default()), reply_timeout), Effector::Suction, 1);
     let config = LoopConfig {
-        period: Duration::from_secs_f64(1.0 / profile.control.rate_hz),
+        period: Duration::from_secs_f64(1.0 / opts.rate_hz.unwrap_or(profile.control.rate_hz)),
         write_margin: Duration::from_millis(profile.control.write_margin_ms),
         // Hold through camera and model faults instead of ending the run: the soak is about
         // what the loop does while they last.
