@@ -348,6 +348,25 @@ fn control_loop(
     }
     while config.ticks.is_none_or(|n| tick < n) && !stop.load(Ordering::Acquire) {
         let tick_start = start + period * tick as u32;
+        // A decision still owed for an earlier (missed) tick: wait for it, at most until this
+        // tick starts. With the fast clock this is what keeps skipped idle time from racing
+        // past a model that is still working (it is not idle).
+        if let Some(owed) = in_flight {
+            let deadline = clock.wall_deadline(tick_start);
+            loop {
+                let got = match deadline {
+                    Some(d) => outcome_rx.recv_deadline(d).ok(),
+                    None => outcome_rx.try_recv().ok(),
+                };
+                let Some(o) = got else { break };
+                stats.record(Stage::Inference, o.turn);
+                stats.late_discarded += 1;
+                if o.tick == owed {
+                    in_flight = None;
+                    break;
+                }
+            }
+        }
         clock.sleep_until(tick_start);
         if let Some(since) = link_down_since {
             match arm.reconnect() {
@@ -380,16 +399,6 @@ fn control_loop(
         }
         stats.record(Stage::ArmState, clock.now() - t0);
 
-        // A decision still owed for an earlier (missed) tick: collect it if it has come.
-        if let Some(owed) = in_flight {
-            while let Ok(o) = outcome_rx.try_recv() {
-                stats.record(Stage::Inference, o.turn);
-                if o.tick == owed {
-                    in_flight = None;
-                }
-                stats.late_discarded += 1;
-            }
-        }
         let decision = if in_flight.is_some() {
             None
         } else {
