@@ -327,6 +327,15 @@ fn control_loop(
     let start = clock.now();
     let mut tick = 0u64;
     let mut link_down_since: Option<u64> = None;
+    // Ends a tick that sent nothing because the link is down.
+    macro_rules! end_held_tick {
+        () => {
+            stats.ticks += 1;
+            status(stats);
+            tick += 1;
+            continue;
+        };
+    }
     // A link fault either ends the run or, with `reconnect`, makes this tick a hold and
     // marks the link down until a reconnect succeeds.
     macro_rules! link {
@@ -337,10 +346,7 @@ fn control_loop(
                     let _ = arm.stop(None);
                     link_down_since = Some(tick);
                     stats.link_faults += 1;
-                    stats.ticks += 1;
-                    status(stats);
-                    tick += 1;
-                    continue;
+                    end_held_tick!();
                 }
                 Err(e) => return Err(e.into()),
             }
@@ -377,10 +383,7 @@ fn control_loop(
                 }
                 Err(e) if e.is_link_fault() => {
                     stats.link_down_ticks += 1;
-                    stats.ticks += 1;
-                    status(stats);
-                    tick += 1;
-                    continue;
+                    end_held_tick!();
                 }
                 Err(e) => return Err(e.into()),
             }
