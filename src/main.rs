@@ -137,6 +137,37 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Record task demonstrations on the simulated arm, through the real loop and serial link.
+    ///
+    /// Tasks (the paper's Section IV-B), each with 2–3 apples and 1–2 distractors; the target is
+    /// the apple first in raster order of the camera image (the farthest from the base):
+    ///   reach       put the tip within 2 cm of the target
+    ///   push        push the target at least 30 cm sideways (toward −y, the image's right)
+    ///   pick-place  pick it by suction and put it down at the table's right edge (y ≤ −150 mm)
+    /// The scripted expert acts on the simulator's true state; `--teleop` hands the keyboard to
+    /// you instead (real time). Only successful episodes are written, in the data contract:
+    /// DIR/meta.json and DIR/ep-NNN/{images,states,actions,timestamps}.npy.
+    #[command(after_help = format!("Teleop keys: {}", cli::teleop::KEYS))]
+    Record {
+        /// reach, push or pick-place.
+        #[arg(long, value_parser = parse_task)]
+        task: mial::sim::task::Task,
+        /// Successful episodes to write.
+        #[arg(long, default_value_t = 15)]
+        episodes: usize,
+        /// Seed of the first layout (episode i uses seed + i).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// Drive the arm from the keyboard (needs a terminal) instead of the scripted expert.
+        #[arg(long)]
+        teleop: bool,
+        /// Camera size WxH (multiples of 4: the Fig. 2 trunk quarters it).
+        #[arg(long, default_value = "96x96", value_parser = parse_size)]
+        size: (usize, usize),
+    },
     /// Render synthetic data sets (mial owns all synthetic data; the trainer reads what it writes).
     #[command(subcommand)]
     Synth(SynthCommand),
@@ -193,6 +224,36 @@ enum EvalCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Closed-loop task success: camera → model → serial → simulated arm, one layout per episode.
+    ///
+    /// Each episode ends at success or at the task's tick limit (reach 50, push 90,
+    /// pick-place 90 ticks at 5 Hz). Idle time between ticks is skipped; the model runs in
+    /// real time, so deadline misses are real. Reports the success rate, ticks per episode,
+    /// misses, and how often the arm went for the instance the preference order names.
+    Rollout {
+        /// reach, push or pick-place.
+        #[arg(long, value_parser = parse_task)]
+        task: mial::sim::task::Task,
+        /// Bundle directory.
+        #[arg(long)]
+        bundle: PathBuf,
+        /// Episodes.
+        #[arg(long, default_value_t = 20)]
+        episodes: usize,
+        /// Seed of the first layout (use seeds the demonstrations did not).
+        #[arg(long, default_value_t = 1000)]
+        seed: u64,
+        /// Deploy-time preference order (raster, column-major, reverse-raster); the target
+        /// becomes the instance this order names. Default: the bundle's.
+        #[arg(long, value_parser = parse_order)]
+        order: Option<Order>,
+        /// Write every tick of each failed episode as DIR/TASK-seed-S/tick-NNN.png (frame, g, ĝ).
+        #[arg(long, value_name = "DIR")]
+        record_frames: Option<PathBuf>,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn parse_faults(s: &str) -> Result<std::vec::Vec<mial::sim::faults::Fault>, String> {
@@ -208,6 +269,23 @@ fn parse_faults(s: &str) -> Result<std::vec::Vec<mial::sim::faults::Fault>, Stri
             })
         })
         .collect()
+}
+
+fn parse_task(s: &str) -> Result<mial::sim::task::Task, String> {
+    use mial::sim::task::Task;
+    Task::from_name(s).ok_or_else(|| format!("expected one of {}", Task::NAMES.join(", ")))
+}
+
+fn parse_size(s: &str) -> Result<(usize, usize), String> {
+    let bad = || format!("`{s}`: expected WxH, multiples of 4 from 16 to 512, e.g. 96x96");
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    let (w, h): (usize, usize) = (w.parse().map_err(|_| bad())?, h.parse().map_err(|_| bad())?);
+    let ok = |v: usize| (16..=512).contains(&v) && v % 4 == 0;
+    if ok(w) && ok(h) {
+        Ok((w, h))
+    } else {
+        Err(bad())
+    }
 }
 
 fn parse_order(s: &str) -> Result<Order, String> {
@@ -254,6 +332,54 @@ fn run(args: Args) -> Result<(), CliError> {
             let renderer = Renderer::new(SceneSpec { size, sprite: size * 3 / 16, grid: size / 4 });
             mial::synth::write::dataset(&renderer, split, n, seed, &dir, png, &mut std::io::stderr())?;
             writeln!(out, "wrote {n} {} scenes to {}", split.name(), dir.display())?;
+            Ok(())
+        }
+        Command::Record { task, episodes, seed, out: dir, teleop, size } => {
+            let quit = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+                signal_hook::flag::register(sig, quit.clone())?;
+            }
+            let opts = cli::record::RecordOptions { task, episodes, seed, out: dir, teleop, camera: size };
+            let report = cli::record::run(&opts, &mut std::io::stderr(), &quit)?;
+            writeln!(
+                out,
+                "wrote {} {} episodes ({} frames, {} tried) to {}",
+                report.episodes,
+                report.task,
+                report.frames,
+                report.tried,
+                opts.out.display()
+            )?;
+            if report.episodes < episodes {
+                return Err(CliError::Usage {
+                    flag: "--episodes",
+                    why: format!("only {} of {episodes} episodes succeeded", report.episodes),
+                });
+            }
+            Ok(())
+        }
+        Command::Eval(EvalCommand::Rollout { task, bundle, episodes, seed, order, record_frames, json }) => {
+            let opts = cli::rollout::RolloutOptions { task, bundle, episodes, seed, order, record_frames };
+            let r = cli::rollout::run(&opts, &mut std::io::stderr())?;
+            if json {
+                writeln!(out, "{}", serde_json::to_string(&r).expect("report serialises"))?;
+            } else {
+                writeln!(
+                    out,
+                    "{} on {}: success {:.1} % over {} episodes (seeds {}..), {:.1} ticks/episode, {} misses, \
+                     named instance chosen {:.1} % (order {}), median model {:.1} ms",
+                    r.task,
+                    r.bundle,
+                    r.success_rate * 100.0,
+                    r.episodes,
+                    r.seed,
+                    r.mean_ticks,
+                    r.misses,
+                    r.chose_named_instance * 100.0,
+                    r.order,
+                    r.median_vision_ms
+                )?;
+            }
             Ok(())
         }
         Command::Eval(EvalCommand::Localization { bundle, n, seed, apples, json }) => {

@@ -6,10 +6,7 @@ use tract_onnx::prelude::TractError;
 use crate::bundle::HeadSpec;
 use crate::graph::Graph;
 
-/// Most classes one head may have, and most heads: fixed so an action fits on the stack.
-pub const MAX_CLASSES: usize = 4;
-/// Most action heads.
-pub const MAX_HEADS: usize = 4;
+pub use crate::bundle::{MAX_CLASSES, MAX_HEADS};
 
 /// How an action is drawn from a head's distribution.
 #[derive(Debug, Clone)]

@@ -22,3 +22,4 @@ mod safety;
 mod soak;
 mod swap;
 mod synth;
+mod tasks;

@@ -15,6 +15,11 @@ use crate::localize::{Order, Prior};
 /// The newest manifest schema this runtime understands.
 pub const SCHEMA_VERSION: u32 = 1;
 
+/// Most classes one action head may have: fixed so an action fits on the stack.
+pub const MAX_CLASSES: usize = 4;
+/// Most action heads.
+pub const MAX_HEADS: usize = 4;
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct RawManifest {
@@ -287,7 +292,6 @@ impl Manifest {
                         "only autoregressive policies are supported".into(),
                     ));
                 }
-                use crate::policy::{MAX_CLASSES, MAX_HEADS};
                 let bad = |h: &RawHead| h.values.len() < 2 || h.values.len() > MAX_CLASSES;
                 if actions.head.is_empty() || actions.head.len() > MAX_HEADS || actions.head.iter().any(bad) {
                     return Err(invalid(

@@ -13,9 +13,11 @@ use std::path::{Path, PathBuf};
 use sha2::{Digest, Sha256};
 
 pub use manifest::{
-    ChannelOrder, HeadSpec, InputSpec, LocalizationSpec, Manifest, Resize, SoftmaxSpec, SCHEMA_VERSION,
+    ChannelOrder, HeadSpec, InputSpec, LocalizationSpec, Manifest, Resize, SoftmaxSpec, MAX_CLASSES, MAX_HEADS,
+    SCHEMA_VERSION,
 };
 
+#[cfg(feature = "inference")]
 use crate::graph::{Graph, GraphSpec};
 
 /// Everything that can be wrong with a bundle. Each variant names the bundle directory and
@@ -102,6 +104,7 @@ pub enum BundleError {
         got: String,
     },
     /// tract could not parse, type or optimise a graph.
+    #[cfg(feature = "inference")]
     #[error("{}/{file}: tract cannot load the graph: {source:#}", bundle.display())]
     Onnx {
         /// Bundle directory.
@@ -156,6 +159,7 @@ pub enum BundleError {
 }
 
 /// A loaded, verified bundle: the manifest and the optimised graphs.
+#[cfg(feature = "inference")]
 pub struct Bundle {
     /// Directory the bundle was loaded from.
     pub dir: PathBuf,
@@ -169,6 +173,7 @@ pub struct Bundle {
     pub policy: Option<Graph>,
 }
 
+#[cfg(feature = "inference")]
 impl std::fmt::Debug for Bundle {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Bundle").field("dir", &self.dir).field("name", &self.manifest.name).finish()
@@ -243,6 +248,7 @@ impl Manifest {
     }
 }
 
+#[cfg(feature = "inference")]
 impl Bundle {
     /// Loads and verifies the bundle in `dir`.
     pub fn open(dir: impl AsRef<Path>) -> Result<Bundle, BundleError> {

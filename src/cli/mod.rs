@@ -1,11 +1,15 @@
 //! The subcommands behind `src/main.rs`, as library functions that write to a `Write`.
 
 pub mod bench;
+pub mod episode;
 pub mod eval;
 pub mod infer;
 pub mod inspect;
+pub mod record;
+pub mod rollout;
 pub mod run;
 pub mod soak;
+pub mod teleop;
 
 /// Any error a subcommand reports; `main` prints it and exits non-zero.
 #[derive(Debug, thiserror::Error)]

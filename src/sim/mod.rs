@@ -8,6 +8,7 @@
 pub mod camera;
 pub mod dobot_peer;
 pub mod faults;
+pub mod task;
 
 use std::sync::{Arc, Mutex};
 
@@ -91,6 +92,10 @@ pub type SharedWorld = Arc<Mutex<World>>;
 pub const PICK_RADIUS_MM: f32 = 15.0;
 /// Highest tip at which the suction cup grabs.
 pub const PICK_HEIGHT_MM: f32 = 20.0;
+/// Height of an object: a tip below it that runs into one pushes it along.
+pub const OBJECT_HEIGHT_MM: f32 = 15.0;
+/// Horizontal distance of tip and object centre at contact (object radius + tip radius).
+pub const CONTACT_MM: f32 = 18.0;
 
 impl World {
     /// A world with the tip at `tip` and these objects.
@@ -110,6 +115,29 @@ impl World {
         self.moves += 1;
         for o in self.objects.iter_mut().filter(|o| o.held) {
             (o.x, o.y) = (target[0], target[1]);
+        }
+        if target[2] < OBJECT_HEIGHT_MM {
+            self.push_objects(delta);
+        }
+    }
+
+    /// A low tip shoves every object it overlaps out to contact distance, away from the tip
+    /// (straight ahead when it hits dead centre); objects do not push each other.
+    fn push_objects(&mut self, delta: [f32; 3]) {
+        let [tx, ty, _] = self.tip;
+        for o in self.objects.iter_mut().filter(|o| !o.held) {
+            let (dx, dy) = (o.x - tx, o.y - ty);
+            let d = dx.hypot(dy);
+            if d >= CONTACT_MM {
+                continue;
+            }
+            let (ux, uy) = if d > 1e-3 {
+                (dx / d, dy / d)
+            } else {
+                let m = delta[0].hypot(delta[1]).max(1e-6);
+                (delta[0] / m, delta[1] / m)
+            };
+            (o.x, o.y) = (tx + ux * CONTACT_MM, ty + uy * CONTACT_MM);
         }
     }
 

@@ -9,7 +9,7 @@ use npyz::WriterBuilder;
 
 use super::{Renderer, Split};
 
-fn npy<T: npyz::AutoSerialize + npyz::Serialize>(
+pub(crate) fn npy<T: npyz::AutoSerialize + npyz::Serialize>(
     path: &Path,
     shape: &[u64],
     data: impl IntoIterator<Item = T>,

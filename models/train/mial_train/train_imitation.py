@@ -1,0 +1,166 @@
+"""Train the full Fig. 2 network end to end on demonstrations from `mial record`, export a bundle.
+
+    python -m mial_train.train_imitation --method score --data DEMOS/reach --out models/il-reach-score
+
+Methods (paper §IV-B, Table II):
+  score  the proposed network: trunk -> g -> spatial softmax with the raster score map -> f
+         -> autoregressive policy (FC16-ReLU-FC7-ReLU, one small head per action)
+  fc     the baseline: the same trunk, FC1024-ELU-FC128-ELU-FC2 maps g to f, same policy
+Teacher forcing (eq. 1): head i sees the demonstrated actions of heads 0..i-1 one-hot, and
+the loss is the sum of the four heads' cross-entropies. Nothing supervises f: whatever
+localization appears, appears from imitating the actions.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+from .bundle import write_bundle
+from .model import HEAD_SIZES, Localizer, Policy, Regression, Trunk
+
+MEAN, STD = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
+# Action values of each head (bundle.ACTION_HEADS) -> class index.
+OFFSETS = [sum(HEAD_SIZES[:i]) for i in range(len(HEAD_SIZES))]
+
+
+class NormalisedPolicy(Policy):
+    """The paper's policy with c standardised inside the graph: the state contract stays cm
+    and 0/1, while the first layer sees inputs of unit scale."""
+
+    def __init__(self, mean, std):
+        super().__init__()
+        self.register_buffer("c_mean", torch.as_tensor(mean, dtype=torch.float32))
+        self.register_buffer("c_std", torch.as_tensor(std, dtype=torch.float32))
+
+    def forward(self, f, c, prev):
+        return super().forward(f, (c - self.c_mean) / self.c_std, prev)
+
+
+class Vision(nn.Module):
+    """What vision.onnx computes: the trunk (score) or the trunk and the FC head (fc)."""
+
+    def __init__(self, trunk, reg=None):
+        super().__init__()
+        self.trunk, self.reg = trunk, reg
+
+    def forward(self, x):
+        g = self.trunk(x)
+        return g if self.reg is None else self.reg(g)
+
+
+def load(data: Path):
+    meta = json.loads((data / "meta.json").read_text())
+    eps = sorted(p for p in data.iterdir() if p.is_dir() and p.name.startswith("ep-"))
+    if not eps:
+        sys.exit(f"{data}: no ep-NNN directories (record them with `mial record`)")
+    images, states, actions, episode = [], [], [], []
+    for i, ep in enumerate(eps):
+        im = np.load(ep / "images.npy")
+        images.append(im)
+        states.append(np.load(ep / "states.npy"))
+        actions.append(np.load(ep / "actions.npy"))
+        episode.append(np.full(len(im), i))
+    raw = np.concatenate(images)
+    x = (raw.astype(np.float32) / 255.0 - np.asarray(MEAN, np.float32)) / np.asarray(STD, np.float32)
+    x = torch.from_numpy(np.ascontiguousarray(x.transpose(0, 3, 1, 2)))
+    c = torch.from_numpy(np.concatenate(states)).float()
+    a = np.concatenate(actions)
+    cls = torch.from_numpy(a + np.array([1, 1, 1, 0])).long()  # dx,dy,dz in -1..1 -> 0..2; gripper 0/1
+    return x, c, cls, raw, np.concatenate(states), meta, len(eps)
+
+
+def one_hot_prev(cls: torch.Tensor) -> torch.Tensor:
+    prev = torch.zeros(len(cls), sum(HEAD_SIZES))
+    for h, off in enumerate(OFFSETS):
+        prev[torch.arange(len(cls)), off + cls[:, h]] = 1.0
+    return prev
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--method", required=True, choices=["score", "fc"])
+    ap.add_argument("--data", type=Path, required=True, help="a `mial record` directory")
+    ap.add_argument("--steps", type=int, default=1500)
+    ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--lr-loc", type=float, default=5e-2, help="Adam lr of the localization layer's few parameters")
+    ap.add_argument("--sharpness", type=float, default=40.0, help="initial 1x1 weight on g")
+    ap.add_argument("--score-init", type=float, default=-20.0, help="initial score-map weight")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=True)
+    ap.add_argument("--out", type=Path, required=True)
+    a = ap.parse_args(argv)
+    torch.manual_seed(a.seed)
+    torch.set_num_threads(a.threads)
+    x, c, cls, raw, states, meta, n_eps = load(a.data)
+    h, w = x.shape[2], x.shape[3]
+    trunk = Trunk(1)
+    if a.method == "score":
+        loc, reg = Localizer(1, h // 4, w // 4, "score"), None
+        with torch.no_grad():
+            loc.conv.weight.zero_()
+            loc.conv.weight[0, 0] = a.sharpness
+            loc.conv.bias.zero_()
+            loc.score_weight.fill_(a.score_init)
+    else:
+        loc, reg = None, Regression("fc", 1, h // 4, w // 4)
+    std = c.std(dim=0).clamp(min=1e-3)
+    policy = NormalisedPolicy(c.mean(dim=0), std)
+    prev = one_hot_prev(cls)
+    main_params = list(trunk.parameters()) + list(policy.parameters()) + (list(reg.parameters()) if reg else [])
+    groups = [{"params": main_params, "lr": a.lr}]
+    if loc is not None:
+        groups.append({"params": list(loc.parameters()), "lr": a.lr_loc})
+    opt = torch.optim.Adam(groups)
+    gen = torch.Generator().manual_seed(a.seed)
+    t0 = time.time()
+    print(f"[{a.method} {meta['task']}] {n_eps} episodes, {len(x)} frames {w}x{h}", flush=True)
+    for step in range(1, a.steps + 1):
+        idx = torch.randint(0, len(x), (min(a.batch, len(x)),), generator=gen)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=a.bf16):
+            g = trunk(x[idx])
+            f = loc(g.float()) if loc is not None else reg(g)
+        logits = policy(f.float(), c[idx], prev[idx])
+        loss = sum(F.cross_entropy(logits[:, off:off + n], cls[idx, i])
+                   for i, (off, n) in enumerate(zip(OFFSETS, HEAD_SIZES)))
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if step % 100 == 0 or step == a.steps:
+            print(f"[{a.method} {meta['task']}] step {step}/{a.steps} loss {loss.item():.4f} "
+                  f"{time.time() - t0:.0f}s", flush=True)
+    vision = Vision(trunk, reg).eval()
+    policy.eval()
+    # Teacher-forced per-head accuracy on the training frames: how well it imitates.
+    with torch.no_grad():
+        fs = torch.cat([(loc(vision(x[i:i + 128])) if loc is not None else vision(x[i:i + 128]))
+                        for i in range(0, len(x), 128)])
+        logits = policy(fs, c, prev)
+        fit = [float((logits[:, off:off + n].argmax(1) == cls[:, i]).float().mean())
+               for i, (off, n) in enumerate(zip(OFFSETS, HEAD_SIZES))]
+    print(f"[{a.method} {meta['task']}] teacher-forced train accuracy per head {[round(v, 3) for v in fit]}")
+    rng = np.random.default_rng(a.seed)
+    pick = rng.choice(len(raw), size=min(3, len(raw)), replace=False)
+    write_bundle(
+        a.out, name=a.out.name, vision=vision, loc=loc, policy=policy, input_hw=(h, w),
+        mean=MEAN, std=STD, golden_images=[np.ascontiguousarray(raw[i]) for i in pick],
+        golden_states=[states[i] for i in pick], regression="fc" if reg is not None else None,
+        source={"command": "python -m mial_train.train_imitation " + " ".join(argv or sys.argv[1:]),
+                "data_seed": meta["first_seed"], "task": meta["task"], "episodes": n_eps, "frames": len(x),
+                "method": a.method, "steps": a.steps, "trained": True, "seconds": round(time.time() - t0),
+                "train_head_accuracy": fit, "torch": torch.__version__})
+    print(f"wrote {a.out} in {time.time() - t0:.0f}s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

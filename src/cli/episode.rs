@@ -1,0 +1,177 @@
+//! One task episode through the whole runtime: the task's layout on the simulated table,
+//! its camera, the Dobot protocol over a pseudo-terminal to the simulated arm, the 5 Hz
+//! loop and its safety limits. `mial record` plugs in the expert (or the keyboard),
+//! `mial eval rollout` a bundle; both see the same loop a deployed arm runs.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use super::CliError;
+use crate::capture::Frame;
+use crate::clock::Clock;
+use crate::config::Profile;
+use crate::engine::{StepError, Timings};
+use crate::localize::Order;
+use crate::pipeline::{self, Brain, Decision, LoopConfig, Stats};
+use crate::robot::arm::Effector;
+use crate::robot::{Arm, DobotProtocol, Gripper, Link};
+use crate::sim::camera::SimCamera;
+use crate::sim::dobot_peer::DobotPeer;
+use crate::sim::task::{target_index, Task, HOME, TASK_VIEW};
+use crate::sim::{Object, SharedWorld, World};
+
+/// What one episode is.
+#[derive(Debug, Clone)]
+pub struct EpisodeSpec {
+    /// The task.
+    pub task: Task,
+    /// Layout seed.
+    pub seed: u64,
+    /// Camera size (the bundle's input).
+    pub camera: (usize, usize),
+    /// Feature grid the preference order is defined on (rows, columns).
+    pub grid: (usize, usize),
+    /// The preference order naming the target.
+    pub order: Order,
+    /// Ticks before the episode counts as failed (usually [`Task::max_ticks`]).
+    pub max_ticks: u64,
+}
+
+impl EpisodeSpec {
+    /// Episode `seed` of `task` for a camera of `camera` pixels over a `grid` feature map,
+    /// the target named by raster order.
+    pub fn new(task: Task, seed: u64, camera: (usize, usize), grid: (usize, usize)) -> EpisodeSpec {
+        EpisodeSpec { task, seed, camera, grid, order: Order::Raster, max_ticks: task.max_ticks() }
+    }
+}
+
+/// How it went.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct EpisodeOutcome {
+    /// Layout seed.
+    pub seed: u64,
+    /// Whether the task was done before the tick limit.
+    pub success: bool,
+    /// Ticks run.
+    pub ticks: u64,
+    /// Commands sent.
+    pub commands: u64,
+    /// Deadline misses.
+    pub misses: u64,
+    /// Moves the simulated arm saw leave the workspace box (must be 0).
+    pub outside_box: u64,
+    /// Index of the target (the instance the order names) among the objects.
+    pub target: usize,
+    /// Index of the instance the arm went for (see [`Task::engaged`]).
+    pub engaged: usize,
+    /// Why the loop ended early, if it did (an alarm, a lost link).
+    pub error: Option<String>,
+    /// Median model time per tick, ms.
+    pub median_vision_ms: f64,
+}
+
+/// The layout and target of `spec`.
+pub fn setup(spec: &EpisodeSpec) -> (Vec<Object>, usize) {
+    let objects = spec.task.layout(spec.seed, spec.grid, spec.order);
+    let target = target_index(&objects, spec.grid, spec.order);
+    (objects, target)
+}
+
+/// Runs one episode: `brain(world, target)` makes the model for it. Ends at success, at the
+/// task's tick limit, or when `interrupt` is set.
+pub fn run(
+    profile: &Profile,
+    spec: &EpisodeSpec,
+    clock: Arc<dyn Clock>,
+    brain: impl FnOnce(SharedWorld, usize) -> Box<dyn Brain>,
+    interrupt: &AtomicBool,
+) -> Result<EpisodeOutcome, CliError> {
+    let (objects, target) = setup(spec);
+    let world = World::new(HOME, objects.clone()).shared();
+    let step_mm = profile.safety.step_mm;
+    let limits = spec.task.limits(step_mm);
+    let (ours, theirs) = serialport::TTYPort::pair().map_err(|e| CliError::Usage {
+        flag: "--task",
+        why: format!("no pseudo-terminal for the simulated arm: {e}"),
+    })?;
+    let peer = DobotPeer::spawn_watching(Box::new(theirs), world.clone(), Some(limits));
+    let timeout = Duration::from_millis(profile.robot.reply_timeout_ms);
+    let mut arm =
+        Arm::new(Link::new(Box::new(ours), Box::new(DobotProtocol::default()), timeout), Effector::Suction, 1);
+    let config = LoopConfig {
+        period: Duration::from_secs_f64(1.0 / profile.control.rate_hz),
+        write_margin: Duration::from_millis(profile.control.write_margin_ms),
+        max_consecutive_errors: profile.control.max_consecutive_errors,
+        limits,
+        state_scale: profile.model.state_scale,
+        on_stop: Some(Gripper::Open),
+        start_gripper: Gripper::Open,
+        ticks: Some(spec.max_ticks),
+        frame_timeout: Duration::from_millis(profile.camera.timeout_ms),
+        warmup_ticks: 5,
+        alarm_every: profile.control.rate_hz.ceil() as u64,
+        reconnect: false,
+    };
+    let camera = SimCamera::new(world.clone(), TASK_VIEW, spec.camera.0, spec.camera.1);
+    let stop = AtomicBool::new(false);
+    let mut success = false;
+    let mut status = |_: &Stats| {
+        let w = world.lock().expect("world lock");
+        if spec.task.succeeded(&w, &objects, target) {
+            success = true;
+            stop.store(true, Ordering::Release);
+        }
+        if interrupt.load(Ordering::Acquire) {
+            stop.store(true, Ordering::Release);
+        }
+    };
+    let model = brain(world.clone(), target);
+    let (stats, result) = pipeline::run(
+        &config,
+        clock,
+        Box::new(camera),
+        model,
+        crossbeam_channel::never(),
+        &mut arm,
+        &stop,
+        &mut status,
+    );
+    let peer_stats = peer.stop()?;
+    let w = world.lock().expect("world lock");
+    Ok(EpisodeOutcome {
+        seed: spec.seed,
+        success,
+        ticks: stats.ticks,
+        commands: stats.commands,
+        misses: stats.misses,
+        outside_box: peer_stats.outside_box,
+        target,
+        engaged: spec.task.engaged(&w, &objects),
+        error: result.err().map(|e| e.to_string()),
+        median_vision_ms: stats.histogram(pipeline::Stage::Vision).quantile(0.5).as_secs_f64() * 1e3,
+    })
+}
+
+/// The scripted expert: acts on the simulator's true state (what a human demonstrator sees).
+#[derive(Debug)]
+pub struct ExpertBrain {
+    /// The task.
+    pub task: Task,
+    /// The world it looks at.
+    pub world: SharedWorld,
+    /// Index of the target.
+    pub target: usize,
+    /// Step per action unit, mm.
+    pub step_mm: [f32; 3],
+}
+
+impl Brain for ExpertBrain {
+    fn decide(&mut self, _frame: &Frame, _state: &[f32]) -> Result<Decision, StepError> {
+        let w = self.world.lock().expect("world lock");
+        let (steps, gripper) = self.task.expert(&w, self.target, self.step_mm);
+        let o = w.objects[self.target];
+        let (u, v) = TASK_VIEW.to_pixel(o.x, o.y, 1, 1);
+        Ok(Decision { steps, gripper, f: [u, v], timings: Timings::default() })
+    }
+}

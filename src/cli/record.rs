@@ -1,0 +1,195 @@
+//! `mial record`: demonstrations driven through the real pipeline (camera → model stage →
+//! safety → Dobot protocol → simulated arm, at the control rate), by the scripted expert or
+//! by an operator at the keyboard, written in the data contract (DESIGN.md, "Data"):
+//!
+//! ```text
+//! DIR/meta.json                 task, camera, grid, rate, step, layouts, per-episode outcome
+//! DIR/ep-000/images.npy         uint8 [T, H, W, 3]  what the camera saw at each tick
+//! DIR/ep-000/states.npy         f32   [T, 4]        x, y, z (cm), gripper (0 open, 1 closed)
+//! DIR/ep-000/actions.npy        i64   [T, 4]        dx, dy, dz in {-1, 0, 1}, gripper in {0, 1}
+//! DIR/ep-000/timestamps.npy     f64   [T]           seconds since the episode's first frame
+//! ```
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+
+use super::episode::{self, EpisodeOutcome, EpisodeSpec, ExpertBrain};
+use super::teleop::{RawMode, TeleopBrain, KEYS};
+use super::CliError;
+use crate::capture::Frame;
+use crate::clock::{Clock, FastClock, RealClock};
+use crate::config::Profile;
+use crate::engine::StepError;
+use crate::pipeline::{Brain, Decision};
+use crate::sim::task::{Task, TASK_VIEW};
+use crate::synth::write::npy;
+
+/// Options of `mial record`.
+#[derive(Debug, Clone)]
+pub struct RecordOptions {
+    /// The task.
+    pub task: Task,
+    /// Successful episodes wanted.
+    pub episodes: usize,
+    /// Seed of the first layout (episode i uses seed + i).
+    pub seed: u64,
+    /// Output directory.
+    pub out: PathBuf,
+    /// Keyboard instead of the scripted expert.
+    pub teleop: bool,
+    /// Camera size (width, height); the feature grid is a quarter of it (the Fig. 2 trunk).
+    pub camera: (usize, usize),
+}
+
+/// One tick as the model stage saw it.
+#[derive(Debug, Clone)]
+struct Sample {
+    rgb: Vec<u8>,
+    state: [f32; 4],
+    action: [i64; 4],
+    seconds: f64,
+}
+
+/// Passes decisions through and keeps what was seen and decided.
+struct Recorder {
+    inner: Box<dyn Brain>,
+    log: Arc<Mutex<Vec<Sample>>>,
+}
+
+impl Brain for Recorder {
+    fn decide(&mut self, frame: &Frame, state: &[f32]) -> Result<Decision, StepError> {
+        let d = self.inner.decide(frame, state)?;
+        let mut log = self.log.lock().expect("log lock");
+        let mut s = [0.0; 4];
+        s.iter_mut().zip(state).for_each(|(a, b)| *a = *b);
+        log.push(Sample {
+            rgb: frame.rgb.clone(),
+            state: s,
+            action: [d.steps[0] as i64, d.steps[1] as i64, d.steps[2] as i64, d.gripper.as_state() as i64],
+            seconds: frame.captured_at.as_secs_f64(),
+        });
+        Ok(d)
+    }
+}
+
+/// What was recorded.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RecordReport {
+    /// Task name.
+    pub task: &'static str,
+    /// Episodes written (successful ones).
+    pub episodes: usize,
+    /// Episodes tried (failed ones are not written).
+    pub tried: usize,
+    /// Frames written.
+    pub frames: usize,
+    /// Every tried episode's outcome.
+    pub outcomes: Vec<EpisodeOutcome>,
+}
+
+/// Records `opts.episodes` successful demonstrations into `opts.out`.
+pub fn run(opts: &RecordOptions, out: &mut impl Write, quit: &Arc<AtomicBool>) -> Result<RecordReport, CliError> {
+    let profile = Profile::load(&super::run::find_profile(None))?;
+    std::fs::create_dir_all(&opts.out)?;
+    let grid = (opts.camera.1 / 4, opts.camera.0 / 4);
+    let _raw = if opts.teleop {
+        writeln!(out, "teleop: {KEYS}\r")?;
+        Some(RawMode::enter().map_err(|e| CliError::Usage {
+            flag: "--teleop",
+            why: format!("needs an interactive terminal on standard input ({e})"),
+        })?)
+    } else {
+        None
+    };
+    let mut report = RecordReport { task: opts.task.name(), episodes: 0, tried: 0, frames: 0, outcomes: Vec::new() };
+    let mut seed = opts.seed;
+    // A scripted expert that fails 3 layouts in a row is a bug, not bad luck.
+    while report.episodes < opts.episodes && report.tried < opts.episodes * 3 && !quit.load(Ordering::Acquire) {
+        let mut spec = EpisodeSpec::new(opts.task, seed, opts.camera, grid);
+        seed += 1;
+        report.tried += 1;
+        let log = Arc::new(Mutex::new(Vec::new()));
+        let end = Arc::new(AtomicBool::new(false));
+        let (clock, brain): (Arc<dyn Clock>, Box<dyn FnOnce(_, _) -> Box<dyn Brain>>) = if opts.teleop {
+            spec.max_ticks *= 4; // a person is slower than the script
+            let teleop = TeleopBrain::new(end.clone(), quit.clone());
+            (Arc::new(RealClock::new()), Box::new(move |_, _| Box::new(teleop) as Box<dyn Brain>))
+        } else {
+            let (task, step_mm) = (opts.task, profile.safety.step_mm);
+            (
+                Arc::new(FastClock::new()),
+                Box::new(move |world, target| Box::new(ExpertBrain { task, world, target, step_mm }) as Box<dyn Brain>),
+            )
+        };
+        let log_in = log.clone();
+        let outcome = episode::run(
+            &profile,
+            &spec,
+            clock,
+            |world, target| Box::new(Recorder { inner: brain(world, target), log: log_in }),
+            &end,
+        )?;
+        let samples = std::mem::take(&mut *log.lock().expect("log lock"));
+        if outcome.success {
+            let dir = opts.out.join(format!("ep-{:03}", report.episodes));
+            write_episode(&dir, &samples, opts.camera)?;
+            report.episodes += 1;
+            report.frames += samples.len();
+        }
+        write!(
+            out,
+            "\rrecord {}: {}/{} episodes ({} tried, {} frames; last: {} in {} ticks)\x1b[K{}",
+            opts.task.name(),
+            report.episodes,
+            opts.episodes,
+            report.tried,
+            report.frames,
+            if outcome.success { "done" } else { "failed" },
+            outcome.ticks,
+            if opts.teleop { "\r\n" } else { "" }
+        )?;
+        out.flush()?;
+        report.outcomes.push(outcome);
+    }
+    writeln!(out)?;
+    write_meta(opts, &profile, grid, &report)?;
+    Ok(report)
+}
+
+fn write_episode(dir: &Path, samples: &[Sample], (w, h): (usize, usize)) -> std::io::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let t = samples.len() as u64;
+    npy(&dir.join("images.npy"), &[t, h as u64, w as u64, 3], samples.iter().flat_map(|s| s.rgb.iter().copied()))?;
+    npy(&dir.join("states.npy"), &[t, 4], samples.iter().flat_map(|s| s.state))?;
+    npy(&dir.join("actions.npy"), &[t, 4], samples.iter().flat_map(|s| s.action))?;
+    let t0 = samples.first().map_or(0.0, |s| s.seconds);
+    npy(&dir.join("timestamps.npy"), &[t], samples.iter().map(|s| s.seconds - t0))
+}
+
+fn write_meta(
+    opts: &RecordOptions,
+    profile: &Profile,
+    grid: (usize, usize),
+    report: &RecordReport,
+) -> std::io::Result<()> {
+    let v = TASK_VIEW;
+    let meta = serde_json::json!({
+        "kind": "demonstrations",
+        "task": opts.task.name(),
+        "source": if opts.teleop { "teleop" } else { "expert" },
+        "first_seed": opts.seed,
+        "camera": { "width": opts.camera.0, "height": opts.camera.1 },
+        "grid": { "height": grid.0, "width": grid.1 },
+        "view_mm": { "x_near": v.x_near, "x_far": v.x_far, "y_left": v.y_left, "y_right": v.y_right },
+        "rate_hz": profile.control.rate_hz,
+        "step_mm": profile.safety.step_mm,
+        "state": ["x", "y", "z", "gripper"],
+        "state_units": "cm, gripper 0=open 1=closed",
+        "actions": ["dx", "dy", "dz", "gripper"],
+        "episodes": report.episodes,
+        "outcomes": report.outcomes,
+    });
+    std::fs::write(opts.out.join("meta.json"), serde_json::to_string_pretty(&meta).expect("meta serialises"))
+}

@@ -1,0 +1,179 @@
+//! `mial eval rollout`: closed-loop task success of a bundle — camera → model → serial →
+//! simulated arm at 5 Hz (idle time skipped, inference in real time), one fresh layout per
+//! episode, the target named by the preference order (the bundle's, or `--order`).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
+
+use super::episode::{self, EpisodeOutcome, EpisodeSpec};
+use super::CliError;
+use crate::bundle::{Bundle, LocalizationSpec};
+use crate::capture::Frame;
+use crate::clock::FastClock;
+use crate::config::Profile;
+use crate::engine::{Engine, StepError};
+use crate::localize::{Kernel, Order};
+use crate::pipeline::{Brain, Decision, EngineBrain};
+use crate::policy::Sampling;
+use crate::sim::task::Task;
+
+/// Options of `mial eval rollout`.
+#[derive(Debug, Clone)]
+pub struct RolloutOptions {
+    /// The task.
+    pub task: Task,
+    /// Bundle directory.
+    pub bundle: PathBuf,
+    /// Episodes.
+    pub episodes: usize,
+    /// Seed of the first layout (episode i uses seed + i).
+    pub seed: u64,
+    /// Preference order at deploy time (default: the bundle's).
+    pub order: Option<Order>,
+    /// Save the frames of failed episodes here, with the heatmap beside each.
+    pub record_frames: Option<PathBuf>,
+}
+
+/// What the rollouts measured.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RolloutReport {
+    /// Task name.
+    pub task: &'static str,
+    /// Bundle directory.
+    pub bundle: String,
+    /// Episodes run.
+    pub episodes: usize,
+    /// Seed of the first layout.
+    pub seed: u64,
+    /// Preference order naming the target.
+    pub order: &'static str,
+    /// Fraction of episodes done before the tick limit.
+    pub success_rate: f64,
+    /// Mean ticks per episode.
+    pub mean_ticks: f64,
+    /// Mean ticks of the successful episodes.
+    pub mean_ticks_success: f64,
+    /// Deadline misses over all episodes.
+    pub misses: u64,
+    /// Moves outside the workspace box over all episodes (must be 0).
+    pub outside_box: u64,
+    /// Fraction of episodes in which the arm went for the instance the order names.
+    pub chose_named_instance: f64,
+    /// Median model time per tick over all episodes, ms.
+    pub median_vision_ms: f64,
+    /// Each episode.
+    pub outcomes: Vec<EpisodeOutcome>,
+}
+
+/// One tick's picture for `--record-frames`.
+struct Snapshot {
+    rgb: Vec<u8>,
+    f: [f32; 2],
+    g: Vec<f32>,
+    heat: Vec<f32>,
+}
+
+/// The model, keeping each tick's frame, g and ĝ for a failed episode's figures.
+struct Filmed {
+    inner: EngineBrain,
+    film: Arc<Mutex<Vec<Snapshot>>>,
+}
+
+impl Brain for Filmed {
+    fn decide(&mut self, frame: &Frame, state: &[f32]) -> Result<Decision, StepError> {
+        let d = self.inner.decide(frame, state)?;
+        let engine = self.inner.engine_mut();
+        let heat = engine.localizer().map_or_else(Vec::new, |l| l.heat().to_vec());
+        let g = engine.feature_map().to_vec();
+        self.film.lock().expect("film lock").push(Snapshot { rgb: frame.rgb.clone(), f: d.f, g, heat });
+        Ok(d)
+    }
+}
+
+/// Runs the rollouts, printing progress on `progress`.
+pub fn run(opts: &RolloutOptions, progress: &mut dyn Write) -> Result<RolloutReport, CliError> {
+    if opts.episodes == 0 {
+        return Err(CliError::Usage { flag: "--episodes", why: "must be at least 1".into() });
+    }
+    let profile = Profile::load(&super::run::find_profile(None))?;
+    let kernel = Kernel::detect()?;
+    let manifest = Bundle::open(&opts.bundle)?.manifest;
+    let (w, h) = (manifest.input.width, manifest.input.height);
+    let (grid, bundle_order) = match &manifest.localization {
+        LocalizationSpec::SpatialSoftmax(s) => ((s.height, s.width), s.order),
+        _ => ((h / 4, w / 4), Order::Raster),
+    };
+    let order = opts.order.unwrap_or(bundle_order);
+    let never = AtomicBool::new(false);
+    let mut outcomes = Vec::with_capacity(opts.episodes);
+    for i in 0..opts.episodes {
+        let spec = EpisodeSpec { order, ..EpisodeSpec::new(opts.task, opts.seed + i as u64, (w, h), grid) };
+        let mut engine = Engine::new(Bundle::open(&opts.bundle)?, kernel, Sampling::Greedy);
+        if let (Some(o), Some(loc)) = (opts.order, engine.localizer_mut()) {
+            loc.set_order(o).map_err(|e| CliError::Usage { flag: "--order", why: e.to_string() })?;
+        } else if opts.order.is_some() {
+            return Err(CliError::Usage {
+                flag: "--order",
+                why: "this bundle has no score map to re-order (a regression bundle)".into(),
+            });
+        }
+        let brain = EngineBrain::new(engine)?;
+        let film = Arc::new(Mutex::new(Vec::new()));
+        let model: Box<dyn Brain> = match opts.record_frames {
+            Some(_) => Box::new(Filmed { inner: brain, film: film.clone() }),
+            None => Box::new(brain),
+        };
+        let outcome = episode::run(&profile, &spec, Arc::new(FastClock::new()), |_, _| model, &never)?;
+        if let (Some(dir), false) = (&opts.record_frames, outcome.success) {
+            let shots = std::mem::take(&mut *film.lock().expect("film lock"));
+            write_film(&dir.join(format!("{}-seed-{}", opts.task.name(), spec.seed)), &shots, (w, h), grid)?;
+        }
+        outcomes.push(outcome);
+        let ok = outcomes.iter().filter(|o| o.success).count();
+        write!(progress, "\rrollout {}: {}/{} episodes, {ok} succeeded", opts.task.name(), i + 1, opts.episodes)?;
+    }
+    writeln!(progress)?;
+    Ok(summarise(opts, order, outcomes))
+}
+
+fn summarise(opts: &RolloutOptions, order: Order, outcomes: Vec<EpisodeOutcome>) -> RolloutReport {
+    let n = outcomes.len() as f64;
+    let wins: Vec<&EpisodeOutcome> = outcomes.iter().filter(|o| o.success).collect();
+    let mut vision: Vec<f64> = outcomes.iter().map(|o| o.median_vision_ms).collect();
+    vision.sort_by(f64::total_cmp);
+    RolloutReport {
+        task: opts.task.name(),
+        bundle: opts.bundle.display().to_string(),
+        episodes: outcomes.len(),
+        seed: opts.seed,
+        order: order.name(),
+        success_rate: wins.len() as f64 / n,
+        mean_ticks: outcomes.iter().map(|o| o.ticks as f64).sum::<f64>() / n,
+        mean_ticks_success: if wins.is_empty() {
+            0.0
+        } else {
+            wins.iter().map(|o| o.ticks as f64).sum::<f64>() / wins.len() as f64
+        },
+        misses: outcomes.iter().map(|o| o.misses).sum(),
+        outside_box: outcomes.iter().map(|o| o.outside_box).sum(),
+        chose_named_instance: outcomes.iter().filter(|o| o.engaged == o.target).count() as f64 / n,
+        median_vision_ms: vision[vision.len() / 2],
+        outcomes,
+    }
+}
+
+fn write_film(dir: &Path, shots: &[Snapshot], (w, h): (usize, usize), grid: (usize, usize)) -> Result<(), CliError> {
+    std::fs::create_dir_all(dir)?;
+    for (t, s) in shots.iter().enumerate() {
+        let path = dir.join(format!("tick-{t:03}.png"));
+        // Regression bundles have no map to show: their panels stay black.
+        let cells = grid.0 * grid.1;
+        let g = if s.g.len() >= cells { s.g.clone() } else { vec![0.0; cells] };
+        let heat = if s.heat.len() >= cells { s.heat.clone() } else { vec![0.0; cells] };
+        crate::heatmap::write(&path, &s.rgb, w, h, s.f, &g, &heat, grid.0, grid.1)
+            .map_err(|source| CliError::Image { path, source })?;
+    }
+    Ok(())
+}

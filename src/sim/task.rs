@@ -1,0 +1,234 @@
+//! The paper's three manipulation tasks (Section IV-B) on the simulated table: reach, push
+//! and pick-and-place, each with several instances of the object of interest among
+//! distractors. The instance to act on is the one the preference order picks on the
+//! camera's feature grid (raster order: the farthest from the robot first, as in the paper),
+//! so a policy that localizes with the score map knows which one without being told.
+//!
+//! Geometry is in the arm's frame, mm: x away from the base, y to the robot's left. The
+//! camera sees [`TASK_VIEW`], 370 × 370 mm, wider than the default profile's patch because
+//! the push task moves its object 30 cm.
+
+use super::camera::View;
+use super::{Object, ObjectKind, World, PICK_HEIGHT_MM};
+use crate::localize::Order;
+use crate::robot::Gripper;
+use crate::safety::Limits;
+
+/// The patch of table the task camera sees (the far edge at the top of the image).
+pub const TASK_VIEW: View = View { x_near: 0.0, x_far: 370.0, y_left: 185.0, y_right: -185.0, object_mm: 30.0 };
+
+/// Where every episode starts: above the middle of the table.
+pub const HOME: [f32; 3] = [220.0, 0.0, 60.0];
+
+/// Height the arm travels at between objects (over them, without touching).
+pub const TRAVEL_Z_MM: f32 = 60.0;
+
+/// Reach succeeds when the tip is this close (3-D) to the top of the target (the paper's 2 cm).
+pub const REACH_TOLERANCE_MM: f32 = 20.0;
+
+/// Push succeeds when the target has moved this far horizontally (the paper's 30 cm).
+pub const PUSH_DISTANCE_MM: f32 = 300.0;
+
+/// Pick-and-place succeeds when the target lies beyond this y (the table's right edge in the
+/// image), released.
+pub const PLACE_Y_MM: f32 = -150.0;
+
+/// Heights (mm) the expert lowers the tip to for each task.
+const REACH_Z: f32 = 20.0;
+const PUSH_Z: f32 = 10.0;
+/// How far behind the target (+y) the push starts.
+const PUSH_OFFSET_MM: f32 = 35.0;
+/// Where the expert releases a picked object.
+const DROP_Y_MM: f32 = -160.0;
+
+/// A task of the paper.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Task {
+    /// Put the tip within 2 cm of the target.
+    Reach,
+    /// Push the target at least 30 cm sideways.
+    Push,
+    /// Pick the target by suction and put it at the table's edge.
+    PickPlace,
+}
+
+impl Task {
+    /// CLI names.
+    pub const NAMES: &'static [&'static str] = &["reach", "push", "pick-place"];
+
+    /// Parses a CLI name.
+    pub fn from_name(name: &str) -> Option<Task> {
+        match name {
+            "reach" => Some(Task::Reach),
+            "push" => Some(Task::Push),
+            "pick-place" | "pick-and-place" => Some(Task::PickPlace),
+            _ => None,
+        }
+    }
+
+    /// The CLI name.
+    pub fn name(self) -> &'static str {
+        Task::NAMES[self as usize]
+    }
+
+    /// Ticks an episode may take before it counts as failed (about twice the expert's).
+    pub fn max_ticks(self) -> u64 {
+        match self {
+            Task::Reach => 50,
+            Task::Push => 90,
+            Task::PickPlace => 90,
+        }
+    }
+
+    /// The workspace box of the task (inside the arm's reach at every corner that matters).
+    pub fn limits(self, step_mm: [f32; 3]) -> Limits {
+        Limits { min: [120.0, -195.0, 5.0], max: [300.0, 165.0, 120.0], step_mm }
+    }
+
+    /// A random layout for episode `seed`: two or three targets, one or two distractors,
+    /// placed so that the expert can finish the task on the target the order picks.
+    pub fn layout(self, seed: u64, grid: (usize, usize), order: Order) -> Vec<Object> {
+        let mut rng = fastrand::Rng::with_seed(seed ^ 0x7a5c_0000 ^ (self as u64) << 40);
+        loop {
+            let targets = rng.usize(2..=3);
+            let distractors = rng.usize(1..=2);
+            let mut objects: Vec<Object> = Vec::new();
+            let mut tries = 0;
+            while objects.len() < targets + distractors && tries < 200 {
+                tries += 1;
+                let kind =
+                    if objects.len() < targets { ObjectKind::Target } else { ObjectKind::Distractor(rng.u8(1..=5)) };
+                let (x, y) = (rng.f32() * 150.0 + 140.0, rng.f32() * 260.0 - 130.0);
+                if objects.iter().all(|o| (o.x - x).hypot(o.y - y) > 1.6 * TASK_VIEW.object_mm) {
+                    objects.push(Object { kind, x, y, held: false });
+                }
+            }
+            if objects.len() == targets + distractors && self.feasible(&objects, target_index(&objects, grid, order)) {
+                return objects;
+            }
+        }
+    }
+
+    /// Whether the expert can do the task on `objects[target]`.
+    fn feasible(self, objects: &[Object], target: usize) -> bool {
+        let t = objects[target];
+        let reachable = |x: f32, y: f32| (125.0..=315.0).contains(&x.hypot(y));
+        match self {
+            Task::Reach => reachable(t.x, t.y),
+            Task::Push => {
+                // Room behind it to start, 30 cm of clear table in front, the tip within reach
+                // and the box to the end (it stops at contact distance behind the object).
+                let (start, end) = (t.y + PUSH_OFFSET_MM, t.y - PUSH_DISTANCE_MM + super::CONTACT_MM);
+                let clear = objects
+                    .iter()
+                    .enumerate()
+                    .all(|(i, o)| i == target || (o.x - t.x).abs() > 1.6 * TASK_VIEW.object_mm || o.y > start + 20.0);
+                start <= 160.0 && end >= -185.0 && reachable(t.x, start) && reachable(t.x, end) && clear
+            }
+            Task::PickPlace => reachable(t.x, t.y) && reachable(t.x, DROP_Y_MM) && t.y > PLACE_Y_MM + 40.0,
+        }
+    }
+
+    /// The expert's action in `world` for the target `objects[target]`: dx, dy, dz steps in
+    /// {−1, 0, +1} of `step_mm`, and the gripper. Moves across the table at travel height,
+    /// then down, so that it never sweeps other objects away.
+    pub fn expert(self, world: &World, target: usize, step_mm: [f32; 3]) -> ([i32; 3], Gripper) {
+        let o = world.objects[target];
+        let tip = world.tip;
+        let toward = |goal: f32, axis: usize| {
+            let d = goal - tip[axis];
+            if d > step_mm[axis] / 2.0 {
+                1
+            } else if d < -step_mm[axis] / 2.0 {
+                -1
+            } else {
+                0
+            }
+        };
+        let go = |x: f32, y: f32, z: f32| {
+            let (sx, sy) = (toward(x, 0), toward(y, 1));
+            // Lower only once above the goal; climb first if the tip is low and far off.
+            let sz = if sx == 0 && sy == 0 { toward(z, 2) } else { toward(z.max(TRAVEL_Z_MM), 2) };
+            if sz > 0 && tip[2] < TRAVEL_Z_MM - step_mm[2] / 2.0 {
+                [0, 0, 1]
+            } else {
+                [sx, sy, sz]
+            }
+        };
+        match self {
+            Task::Reach => (go(o.x, o.y, REACH_Z), Gripper::Open),
+            Task::Push => {
+                let low = tip[2] <= PUSH_Z + step_mm[2] / 2.0;
+                let behind = tip[1] > o.y;
+                if low && behind {
+                    // In contact: sweep −y, steering to stay on the object's line.
+                    ([toward(o.x, 0), -1, 0], Gripper::Open)
+                } else {
+                    (go(o.x, o.y + PUSH_OFFSET_MM, PUSH_Z), Gripper::Open)
+                }
+            }
+            Task::PickPlace => {
+                if o.held {
+                    if tip[2] < TRAVEL_Z_MM - step_mm[2] / 2.0 {
+                        ([0, 0, 1], Gripper::Closed)
+                    } else if tip[1] > DROP_Y_MM + step_mm[1] / 2.0 {
+                        ([0, -1, 0], Gripper::Closed)
+                    } else {
+                        ([0, 0, 0], Gripper::Open)
+                    }
+                } else {
+                    let steps = go(o.x, o.y, PICK_HEIGHT_MM);
+                    let above = steps == [0, 0, 0] && tip[2] <= PICK_HEIGHT_MM + step_mm[2] / 2.0;
+                    (steps, if above { Gripper::Closed } else { Gripper::Open })
+                }
+            }
+        }
+    }
+
+    /// Whether the task is done, given the layout the episode started from.
+    pub fn succeeded(self, world: &World, start: &[Object], target: usize) -> bool {
+        let (o, s) = (world.objects[target], start[target]);
+        match self {
+            Task::Reach => {
+                let [x, y, z] = world.tip;
+                let top = super::OBJECT_HEIGHT_MM;
+                ((x - o.x).powi(2) + (y - o.y).powi(2) + (z - top).powi(2)).sqrt() <= REACH_TOLERANCE_MM
+            }
+            Task::Push => (o.x - s.x).hypot(o.y - s.y) >= PUSH_DISTANCE_MM,
+            Task::PickPlace => !o.held && o.y <= PLACE_Y_MM && world.gripper == Gripper::Open,
+        }
+    }
+
+    /// Which instance the arm went for: the object the episode moved most (push,
+    /// pick-and-place), or the instance nearest the tip (reach). Used to check preference.
+    pub fn engaged(self, world: &World, start: &[Object]) -> usize {
+        let dist = |i: usize| -> f32 {
+            let (o, s) = (world.objects[i], start[i]);
+            match self {
+                Task::Reach => -(o.x - world.tip[0]).hypot(o.y - world.tip[1]),
+                _ => (o.x - s.x).hypot(o.y - s.y),
+            }
+        };
+        (0..start.len()).max_by(|&a, &b| dist(a).total_cmp(&dist(b))).unwrap_or(0)
+    }
+}
+
+/// The cell (row, column) of table point (x, y) on a `grid` (rows, columns) over [`TASK_VIEW`].
+pub fn cell(x: f32, y: f32, grid: (usize, usize)) -> (usize, usize) {
+    let (u, v) = TASK_VIEW.to_pixel(x, y, 1, 1);
+    let clamp = |t: f32, n: usize| ((t * n as f32).floor().max(0.0) as usize).min(n - 1);
+    (clamp(v, grid.0), clamp(u, grid.1))
+}
+
+/// The target instance the preference `order` picks: the first in that order of cells on the
+/// feature grid (DESIGN.md: raster order is defined on the feature-map grid).
+pub fn target_index(objects: &[Object], grid: (usize, usize), order: Order) -> usize {
+    let score = |o: &Object| {
+        let (i, j) = cell(o.x, o.y, grid);
+        order.score(i, j, grid.0, grid.1)
+    };
+    (0..objects.len())
+        .filter(|&i| objects[i].kind == ObjectKind::Target)
+        .min_by(|&a, &b| score(&objects[a]).total_cmp(&score(&objects[b])))
+        .expect("a task layout has targets")
+}

@@ -1,0 +1,173 @@
+//! The paper's tasks in the simulator: the target the preference order names, the push and
+//! suction physics, success criteria, the scripted expert through the real loop and serial
+//! link, the demonstrations it writes, and the keyboard mapping of teleoperation.
+
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use mial::cli::episode::{self, EpisodeSpec, ExpertBrain};
+use mial::cli::record::{self, RecordOptions};
+use mial::cli::teleop::{command, Command, TeleopBrain};
+use mial::clock::FastClock;
+use mial::config::Profile;
+use mial::localize::Order;
+use mial::robot::Gripper;
+use mial::sim::task::{cell, target_index, Task};
+use mial::sim::{Object, ObjectKind, World};
+
+const GRID: (usize, usize) = (24, 24);
+
+fn apple(x: f32, y: f32) -> Object {
+    Object { kind: ObjectKind::Target, x, y, held: false }
+}
+
+fn profile() -> Profile {
+    Profile::load(&mial::cli::run::find_profile(None)).unwrap()
+}
+
+#[test]
+fn the_target_is_the_first_apple_in_the_named_order_on_the_feature_grid() {
+    // Independent of the scoring code: sort the apples' (row, column) cells by hand.
+    for seed in 0..40 {
+        let objects = Task::Reach.layout(seed, GRID, Order::Raster);
+        let apples: Vec<usize> = (0..objects.len()).filter(|&i| objects[i].kind == ObjectKind::Target).collect();
+        assert!((2..=3).contains(&apples.len()), "several instances of the object of interest");
+        let cells: Vec<(usize, usize)> = apples.iter().map(|&i| cell(objects[i].x, objects[i].y, GRID)).collect();
+        let by = |key: &dyn Fn((usize, usize)) -> (usize, usize)| {
+            apples[(0..apples.len()).min_by_key(|&k| key(cells[k])).unwrap()]
+        };
+        assert_eq!(target_index(&objects, GRID, Order::Raster), by(&|(r, c)| (r, c)));
+        assert_eq!(target_index(&objects, GRID, Order::ColumnMajor), by(&|(r, c)| (c, r)));
+        // Raster order is "farthest from the base first" for this camera.
+        let t = objects[target_index(&objects, GRID, Order::Raster)];
+        assert!(apples.iter().all(|&i| cell(objects[i].x, 0.0, GRID).0 >= cell(t.x, 0.0, GRID).0));
+    }
+}
+
+#[test]
+fn a_low_tip_pushes_what_it_runs_into_and_a_high_one_passes_over() {
+    let mut w = World::new([200.0, 60.0, 10.0], vec![apple(200.0, 30.0)]);
+    for _ in 0..5 {
+        w.move_by([0.0, -10.0, 0.0]);
+    }
+    let o = w.objects[0];
+    assert!((o.y - (10.0 - mial::sim::CONTACT_MM)).abs() < 1e-3, "pushed ahead of the tip: {o:?}");
+    assert!((o.x - 200.0).abs() < 1e-3, "straight on");
+    let mut w = World::new([200.0, 60.0, 40.0], vec![apple(200.0, 30.0)]);
+    for _ in 0..5 {
+        w.move_by([0.0, -10.0, 0.0]);
+    }
+    assert_eq!(w.objects[0].y, 30.0, "the tip passed above");
+}
+
+#[test]
+fn success_criteria_follow_the_paper() {
+    let start = vec![apple(200.0, 100.0)];
+    // Reach: within 2 cm of the object's top.
+    let mut w = World::new([205.0, 105.0, 25.0], start.clone());
+    assert!(Task::Reach.succeeded(&w, &start, 0));
+    w.tip = [225.0, 100.0, 25.0];
+    assert!(!Task::Reach.succeeded(&w, &start, 0), "25 mm off");
+    // Push: 30 cm of horizontal travel.
+    w.objects[0].y = 100.0 - 299.0;
+    assert!(!Task::Push.succeeded(&w, &start, 0));
+    w.objects[0].y = 100.0 - 300.5;
+    assert!(Task::Push.succeeded(&w, &start, 0));
+    // Pick-and-place: released at the edge, not merely carried there.
+    w.objects[0] = Object { y: -160.0, held: true, ..start[0] };
+    w.gripper = Gripper::Closed;
+    assert!(!Task::PickPlace.succeeded(&w, &start, 0));
+    w.set_gripper(Gripper::Open);
+    assert!(Task::PickPlace.succeeded(&w, &start, 0));
+}
+
+#[test]
+fn the_expert_does_every_task_through_the_loop_and_the_serial_link() {
+    let profile = profile();
+    let never = AtomicBool::new(false);
+    for task in [Task::Reach, Task::Push, Task::PickPlace] {
+        for seed in 100..103 {
+            let spec = EpisodeSpec::new(task, seed, (96, 96), GRID);
+            let step_mm = profile.safety.step_mm;
+            let out = episode::run(
+                &profile,
+                &spec,
+                Arc::new(FastClock::new()),
+                |world, target| Box::new(ExpertBrain { task, world, target, step_mm }),
+                &never,
+            )
+            .unwrap();
+            assert!(out.success, "{task:?} seed {seed}: {out:?}");
+            assert_eq!((out.misses, out.outside_box), (0, 0), "{task:?} seed {seed}");
+            assert_eq!(out.engaged, out.target, "{task:?} seed {seed}: went for the named instance");
+            assert!(out.ticks < task.max_ticks() / 2 + 10, "{task:?}: {} ticks", out.ticks);
+        }
+    }
+}
+
+#[test]
+fn recording_writes_episodes_at_the_control_rate_in_the_data_contract() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = RecordOptions {
+        task: Task::PickPlace,
+        episodes: 2,
+        seed: 7,
+        out: dir.path().to_path_buf(),
+        teleop: false,
+        camera: (64, 48),
+    };
+    let report = record::run(&opts, &mut Vec::new(), &Arc::new(AtomicBool::new(false))).unwrap();
+    assert_eq!(report.episodes, 2);
+    let meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["task"], "pick-place");
+    assert_eq!(meta["grid"]["height"], 12);
+    let ep = dir.path().join("ep-001");
+    let read = |f: &str| npyz::NpyFile::new(std::fs::File::open(ep.join(f)).unwrap()).unwrap();
+    let images = read("images.npy");
+    let t = images.shape()[0];
+    assert_eq!(images.shape(), &[t, 48, 64, 3]);
+    let states: Vec<f32> = read("states.npy").into_vec().unwrap();
+    let actions: Vec<i64> = read("actions.npy").into_vec().unwrap();
+    let stamps: Vec<f64> = read("timestamps.npy").into_vec().unwrap();
+    assert_eq!((states.len(), actions.len(), stamps.len()), (4 * t as usize, 4 * t as usize, t as usize));
+    // The first state is the home pose in the bundle's units (cm), gripper open.
+    assert_eq!(&states[..4], &[22.0, 0.0, 6.0, 0.0]);
+    // One frame per 5 Hz tick (stamped when captured, a few ms into its tick).
+    for pair in stamps.windows(2) {
+        assert!((pair[1] - pair[0] - 0.2).abs() < 0.01, "{pair:?}");
+    }
+    for a in actions.chunks(4) {
+        assert!(a[..3].iter().all(|v| (-1..=1).contains(v)) && (0..=1).contains(&a[3]), "{a:?}");
+    }
+    // The suction went on, then off at the edge: the episode picked and placed.
+    let grip: Vec<i64> = actions.chunks(4).map(|a| a[3]).collect();
+    assert!(grip.contains(&1) && grip.last() == Some(&0), "{grip:?}");
+    // Each state is the one before plus the step it commanded (10 mm = 1 cm per unit): the
+    // actions recorded are the ones the arm executed.
+    let pairs: Vec<_> = states.chunks(4).zip(actions.chunks(4)).collect();
+    for w in pairs.windows(2) {
+        let ((s0, a0), (s1, _)) = (w[0], w[1]);
+        for k in 0..3 {
+            assert!((s1[k] - s0[k] - a0[k] as f32).abs() < 1e-3, "axis {k}: {s0:?} + {a0:?} -> {s1:?}");
+        }
+    }
+}
+
+#[test]
+fn teleop_keys_move_the_tip_the_way_it_moves_on_screen() {
+    let key = |c| KeyEvent::new(c, KeyModifiers::NONE);
+    assert_eq!(command(key(KeyCode::Up)), Some(Command::Step([1, 0, 0])), "up the image is away from the base");
+    assert_eq!(command(key(KeyCode::Char('d'))), Some(Command::Step([0, -1, 0])), "right is −y");
+    assert_eq!(command(key(KeyCode::Char('f'))), Some(Command::Step([0, 0, -1])));
+    assert_eq!(command(KeyEvent::new(KeyCode::Char('c'), KeyModifiers::CONTROL)), Some(Command::Quit));
+    assert_eq!(command(key(KeyCode::Char('x'))), None);
+    let (end, quit) = (Arc::new(AtomicBool::new(false)), Arc::new(AtomicBool::new(false)));
+    let mut op = TeleopBrain::new(end.clone(), quit.clone());
+    // The last motion key of the tick wins; space toggles the suction cup.
+    assert_eq!(op.apply([Command::Step([1, 0, 0]), Command::Step([0, 1, 0]), Command::ToggleGripper]), [0, 1, 0]);
+    assert_eq!(op.apply([]), [0, 0, 0], "no key, no motion");
+    op.apply([Command::EndEpisode]);
+    assert!(end.load(std::sync::atomic::Ordering::Acquire) && !quit.load(std::sync::atomic::Ordering::Acquire));
+}
