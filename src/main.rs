@@ -280,7 +280,7 @@ fn parse_size(s: &str) -> Result<(usize, usize), String> {
     let bad = || format!("`{s}`: expected WxH, multiples of 4 from 16 to 512, e.g. 96x96");
     let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
     let (w, h): (usize, usize) = (w.parse().map_err(|_| bad())?, h.parse().map_err(|_| bad())?);
-    let ok = |v: usize| (16..=512).contains(&v) && v % 4 == 0;
+    let ok = |v: usize| (16..=512).contains(&v) && v.is_multiple_of(4);
     if ok(w) && ok(h) {
         Ok((w, h))
     } else {

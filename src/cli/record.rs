@@ -8,7 +8,11 @@
 //! DIR/ep-000/states.npy         f32   [T, 4]        x, y, z (cm), gripper (0 open, 1 closed)
 //! DIR/ep-000/actions.npy        i64   [T, 4]        dx, dy, dz in {-1, 0, 1}, gripper in {0, 1}
 //! DIR/ep-000/timestamps.npy     f64   [T]           seconds since the episode's first frame
+//! DIR/ep-000/targets.npy        f32   [T, 2]        the target's centre, unit image coordinates
 //! ```
+//!
+//! `targets.npy` is privileged (the simulator's truth, what the expert acted on); a deployed
+//! model never sees it. The trainer may use it as an auxiliary loss on f.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -24,6 +28,7 @@ use crate::config::Profile;
 use crate::engine::StepError;
 use crate::pipeline::{Brain, Decision};
 use crate::sim::task::{Task, TASK_VIEW};
+use crate::sim::SharedWorld;
 use crate::synth::write::npy;
 
 /// Options of `mial record`.
@@ -50,17 +55,22 @@ struct Sample {
     state: [f32; 4],
     action: [i64; 4],
     seconds: f64,
+    target: [f32; 2],
 }
 
 /// Passes decisions through and keeps what was seen and decided.
 struct Recorder {
     inner: Box<dyn Brain>,
     log: Arc<Mutex<Vec<Sample>>>,
+    world: SharedWorld,
+    target: usize,
 }
 
 impl Brain for Recorder {
     fn decide(&mut self, frame: &Frame, state: &[f32]) -> Result<Decision, StepError> {
         let d = self.inner.decide(frame, state)?;
+        let o = self.world.lock().expect("world lock").objects[self.target];
+        let (u, v) = TASK_VIEW.to_pixel(o.x, o.y, 1, 1);
         let mut log = self.log.lock().expect("log lock");
         let mut s = [0.0; 4];
         s.iter_mut().zip(state).for_each(|(a, b)| *a = *b);
@@ -69,10 +79,14 @@ impl Brain for Recorder {
             state: s,
             action: [d.steps[0] as i64, d.steps[1] as i64, d.steps[2] as i64, d.gripper.as_state() as i64],
             seconds: frame.captured_at.as_secs_f64(),
+            target: [u, v],
         });
         Ok(d)
     }
 }
+
+/// Makes the episode's model from its world and target index.
+type MakeBrain = Box<dyn FnOnce(SharedWorld, usize) -> Box<dyn Brain>>;
 
 /// What was recorded.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -112,7 +126,7 @@ pub fn run(opts: &RecordOptions, out: &mut impl Write, quit: &Arc<AtomicBool>) -
         report.tried += 1;
         let log = Arc::new(Mutex::new(Vec::new()));
         let end = Arc::new(AtomicBool::new(false));
-        let (clock, brain): (Arc<dyn Clock>, Box<dyn FnOnce(_, _) -> Box<dyn Brain>>) = if opts.teleop {
+        let (clock, brain): (Arc<dyn Clock>, MakeBrain) = if opts.teleop {
             spec.max_ticks *= 4; // a person is slower than the script
             let teleop = TeleopBrain::new(end.clone(), quit.clone());
             (Arc::new(RealClock::new()), Box::new(move |_, _| Box::new(teleop) as Box<dyn Brain>))
@@ -128,7 +142,7 @@ pub fn run(opts: &RecordOptions, out: &mut impl Write, quit: &Arc<AtomicBool>) -
             &profile,
             &spec,
             clock,
-            |world, target| Box::new(Recorder { inner: brain(world, target), log: log_in }),
+            |world, target| Box::new(Recorder { inner: brain(world.clone(), target), log: log_in, world, target }),
             &end,
         )?;
         let samples = std::mem::take(&mut *log.lock().expect("log lock"));
@@ -164,6 +178,7 @@ fn write_episode(dir: &Path, samples: &[Sample], (w, h): (usize, usize)) -> std:
     npy(&dir.join("images.npy"), &[t, h as u64, w as u64, 3], samples.iter().flat_map(|s| s.rgb.iter().copied()))?;
     npy(&dir.join("states.npy"), &[t, 4], samples.iter().flat_map(|s| s.state))?;
     npy(&dir.join("actions.npy"), &[t, 4], samples.iter().flat_map(|s| s.action))?;
+    npy(&dir.join("targets.npy"), &[t, 2], samples.iter().flat_map(|s| s.target))?;
     let t0 = samples.first().map_or(0.0, |s| s.seconds);
     npy(&dir.join("timestamps.npy"), &[t], samples.iter().map(|s| s.seconds - t0))
 }

@@ -123,7 +123,8 @@ impl Task {
                     .iter()
                     .enumerate()
                     .all(|(i, o)| i == target || (o.x - t.x).abs() > 1.6 * TASK_VIEW.object_mm || o.y > start + 20.0);
-                start <= 160.0 && end >= -185.0 && reachable(t.x, start) && reachable(t.x, end) && clear
+                // The last step may overshoot the contact point by up to one step.
+                start <= 160.0 && end >= -180.0 && reachable(t.x, start) && reachable(t.x, end - 12.0) && clear
             }
             Task::PickPlace => reachable(t.x, t.y) && reachable(t.x, DROP_Y_MM) && t.y > PLACE_Y_MM + 40.0,
         }

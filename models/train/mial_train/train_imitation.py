@@ -7,8 +7,10 @@ Methods (paper §IV-B, Table II):
          -> autoregressive policy (FC16-ReLU-FC7-ReLU, one small head per action)
   fc     the baseline: the same trunk, FC1024-ELU-FC128-ELU-FC2 maps g to f, same policy
 Teacher forcing (eq. 1): head i sees the demonstrated actions of heads 0..i-1 one-hot, and
-the loss is the sum of the four heads' cross-entropies. Nothing supervises f: whatever
-localization appears, appears from imitating the actions.
+the loss is the sum of the four heads' cross-entropies. With --aux-f 0 nothing supervises f:
+whatever localization appears, appears from imitating the actions (the paper's setting).
+--aux-f W adds W times the squared error of f against the target's position the simulator
+recorded (targets.npy): privileged at training only, never an input, same for both methods.
 """
 from __future__ import annotations
 
@@ -32,8 +34,9 @@ OFFSETS = [sum(HEAD_SIZES[:i]) for i in range(len(HEAD_SIZES))]
 
 
 class NormalisedPolicy(Policy):
-    """The paper's policy with c standardised inside the graph: the state contract stays cm
-    and 0/1, while the first layer sees inputs of unit scale."""
+    """The paper's policy with f and c standardised inside the graph: the state contract stays
+    cm and 0/1, f stays unit image coordinates, while the first layer sees inputs of unit scale
+    (without it, c in cm drowns f in [0, 1] and the policy learns to ignore the image)."""
 
     def __init__(self, mean, std):
         super().__init__()
@@ -41,7 +44,7 @@ class NormalisedPolicy(Policy):
         self.register_buffer("c_std", torch.as_tensor(std, dtype=torch.float32))
 
     def forward(self, f, c, prev):
-        return super().forward(f, (c - self.c_mean) / self.c_std, prev)
+        return super().forward((f - 0.5) / 0.25, (c - self.c_mean) / self.c_std, prev)
 
 
 class Vision(nn.Module):
@@ -61,12 +64,13 @@ def load(data: Path):
     eps = sorted(p for p in data.iterdir() if p.is_dir() and p.name.startswith("ep-"))
     if not eps:
         sys.exit(f"{data}: no ep-NNN directories (record them with `mial record`)")
-    images, states, actions, episode = [], [], [], []
+    images, states, actions, targets, episode = [], [], [], [], []
     for i, ep in enumerate(eps):
         im = np.load(ep / "images.npy")
         images.append(im)
         states.append(np.load(ep / "states.npy"))
         actions.append(np.load(ep / "actions.npy"))
+        targets.append(np.load(ep / "targets.npy"))
         episode.append(np.full(len(im), i))
     raw = np.concatenate(images)
     x = (raw.astype(np.float32) / 255.0 - np.asarray(MEAN, np.float32)) / np.asarray(STD, np.float32)
@@ -74,7 +78,8 @@ def load(data: Path):
     c = torch.from_numpy(np.concatenate(states)).float()
     a = np.concatenate(actions)
     cls = torch.from_numpy(a + np.array([1, 1, 1, 0])).long()  # dx,dy,dz in -1..1 -> 0..2; gripper 0/1
-    return x, c, cls, raw, np.concatenate(states), meta, len(eps)
+    tgt = torch.from_numpy(np.concatenate(targets)).float()
+    return x, c, cls, tgt, raw, np.concatenate(states), meta, len(eps)
 
 
 def one_hot_prev(cls: torch.Tensor) -> torch.Tensor:
@@ -94,6 +99,12 @@ def main(argv=None) -> int:
     ap.add_argument("--lr-loc", type=float, default=5e-2, help="Adam lr of the localization layer's few parameters")
     ap.add_argument("--sharpness", type=float, default=40.0, help="initial 1x1 weight on g")
     ap.add_argument("--score-init", type=float, default=-20.0, help="initial score-map weight")
+    ap.add_argument("--freeze-score", action="store_true",
+                    help="keep the score-map weight at --score-init (paper III-F: the ordering is enforced)")
+    ap.add_argument("--trunk-gain", type=float, default=1.0,
+                    help="scale the trunk's last 1x1 conv at init so g starts with contrast")
+    ap.add_argument("--aux-f", type=float, default=0.0,
+                    help="weight of an auxiliary squared error on f against the recorded target (0: off)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=True)
@@ -101,9 +112,11 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     torch.manual_seed(a.seed)
     torch.set_num_threads(a.threads)
-    x, c, cls, raw, states, meta, n_eps = load(a.data)
+    x, c, cls, tgt, raw, states, meta, n_eps = load(a.data)
     h, w = x.shape[2], x.shape[3]
     trunk = Trunk(1)
+    with torch.no_grad():
+        trunk.body[-2].weight.mul_(a.trunk_gain)
     if a.method == "score":
         loc, reg = Localizer(1, h // 4, w // 4, "score"), None
         with torch.no_grad():
@@ -111,6 +124,7 @@ def main(argv=None) -> int:
             loc.conv.weight[0, 0] = a.sharpness
             loc.conv.bias.zero_()
             loc.score_weight.fill_(a.score_init)
+        loc.score_weight.requires_grad_(not a.freeze_score)
     else:
         loc, reg = None, Regression("fc", 1, h // 4, w // 4)
     std = c.std(dim=0).clamp(min=1e-3)
@@ -119,7 +133,7 @@ def main(argv=None) -> int:
     main_params = list(trunk.parameters()) + list(policy.parameters()) + (list(reg.parameters()) if reg else [])
     groups = [{"params": main_params, "lr": a.lr}]
     if loc is not None:
-        groups.append({"params": list(loc.parameters()), "lr": a.lr_loc})
+        groups.append({"params": [p for p in loc.parameters() if p.requires_grad], "lr": a.lr_loc})
     opt = torch.optim.Adam(groups)
     gen = torch.Generator().manual_seed(a.seed)
     t0 = time.time()
@@ -128,10 +142,13 @@ def main(argv=None) -> int:
         idx = torch.randint(0, len(x), (min(a.batch, len(x)),), generator=gen)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=a.bf16):
             g = trunk(x[idx])
-            f = loc(g.float()) if loc is not None else reg(g)
+        # The localizer in f32: score differences of neighbouring cells (1/(H*W)) vanish in bf16.
+        f = loc(g.float()) if loc is not None else reg(g.float())
         logits = policy(f.float(), c[idx], prev[idx])
         loss = sum(F.cross_entropy(logits[:, off:off + n], cls[idx, i])
                    for i, (off, n) in enumerate(zip(OFFSETS, HEAD_SIZES)))
+        if a.aux_f > 0:
+            loss = loss + a.aux_f * ((f.float() - tgt[idx]) ** 2).sum(dim=1).mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -156,7 +173,7 @@ def main(argv=None) -> int:
         golden_states=[states[i] for i in pick], regression="fc" if reg is not None else None,
         source={"command": "python -m mial_train.train_imitation " + " ".join(argv or sys.argv[1:]),
                 "data_seed": meta["first_seed"], "task": meta["task"], "episodes": n_eps, "frames": len(x),
-                "method": a.method, "steps": a.steps, "trained": True, "seconds": round(time.time() - t0),
+                "method": a.method, "steps": a.steps, "aux_f": a.aux_f, "trained": True, "seconds": round(time.time() - t0),
                 "train_head_accuracy": fit, "torch": torch.__version__})
     print(f"wrote {a.out} in {time.time() - t0:.0f}s")
     return 0

@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# Table II end to end: records the demonstrations with mial's scripted expert (15 reach,
+# 15 push, 10 pick-and-place, as in the paper), trains the proposed network and the FC
+# baseline on each, exports one bundle per (task, method) into models/, then evaluates
+# each bundle with 20 closed-loop rollouts on layouts the demonstrations never saw.
+#   models/train/run_table2.sh [--background] [STEPS]
+# Run from the repository root with the trainer's venv as $PYTHON (or python3 on PATH).
+# --background detaches (nohup) and returns at once; follow models/train/table2.log.
+set -euo pipefail
+if [ "${1:-}" = "--background" ]; then
+  shift
+  nohup "$0" "$@" > models/train/table2.out 2>&1 &
+  echo "Table II running in the background (pid $!); progress: tail -f models/train/table2.log"
+  exit 0
+fi
+steps=${1:-800}
+py=${PYTHON:-python3}
+demos=${DEMOS:-target/table2-demos}
+cargo build --release --quiet
+log=models/train/table2.log
+: > "$log"
+declare -A count=([reach]=15 [push]=15 [pick-place]=10)
+for task in reach push pick-place; do
+  ./target/release/mial record --task "$task" --episodes "${count[$task]}" --seed 0 --out "$demos/$task" | tee -a "$log"
+done
+demos=$(realpath "$demos")
+for task in reach push pick-place; do
+  for method in score fc; do
+    (cd models/train && "$py" -m mial_train.train_imitation --method "$method" --data "$demos/$task" \
+        --steps "$steps" --batch 16 --threads 1 --out "../il-$task-$method") 2>&1 \
+      | grep --line-buffered -v -i warning | tee -a "$log"
+  done
+done
+for task in reach push pick-place; do
+  for method in score fc; do
+    ./target/release/mial eval rollout --task "$task" --bundle "models/il-$task-$method" --episodes 20 \
+        --seed 1000 --json | tee -a models/train/table2-eval.jsonl
+  done
+done
+echo "Table II done" | tee -a "$log"
