@@ -8,6 +8,7 @@ use std::sync::Arc;
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use mial::cli::episode::{self, EpisodeSpec, ExpertBrain};
 use mial::cli::record::{self, RecordOptions};
+use mial::cli::rollout::{self, RolloutOptions};
 use mial::cli::teleop::{command, Command, TeleopBrain};
 use mial::clock::FastClock;
 use mial::config::Profile;
@@ -170,4 +171,18 @@ fn teleop_keys_move_the_tip_the_way_it_moves_on_screen() {
     assert_eq!(op.apply([]), [0, 0, 0], "no key, no motion");
     op.apply([Command::EndEpisode]);
     assert!(end.load(std::sync::atomic::Ordering::Acquire) && !quit.load(std::sync::atomic::Ordering::Acquire));
+}
+
+fn rollout_opts(task: Task, bundle: &str, episodes: usize, order: Option<Order>) -> RolloutOptions {
+    RolloutOptions { task, bundle: crate::util::model(bundle), episodes, seed: 1000, order, record_frames: None }
+}
+
+#[test]
+fn a_rollout_refuses_a_bundle_that_cannot_drive_the_arm() {
+    let e = rollout::run(&rollout_opts(Task::Reach, "loc-score-n32", 1, None), &mut Vec::new()).unwrap_err();
+    let msg = e.to_string();
+    assert!(msg.contains("loc-score-n32") && msg.contains("dx, dy, dz and gripper"), "{msg}");
+    let e = rollout::run(&rollout_opts(Task::Reach, "loc-fc-n32", 1, Some(Order::ColumnMajor)), &mut Vec::new())
+        .unwrap_err();
+    assert!(e.to_string().starts_with("--order"), "{e}");
 }

@@ -15,6 +15,7 @@ recorded (targets.npy): privileged at training only, never an input, same for bo
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import sys
 import time
@@ -105,6 +106,7 @@ def main(argv=None) -> int:
                     help="scale the trunk's last 1x1 conv at init so g starts with contrast")
     ap.add_argument("--aux-f", type=float, default=0.0,
                     help="weight of an auxiliary squared error on f against the recorded target (0: off)")
+    ap.add_argument("--clip", type=float, default=1.0, help="gradient-norm clip (0: off)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=True)
@@ -137,6 +139,10 @@ def main(argv=None) -> int:
     opt = torch.optim.Adam(groups)
     gen = torch.Generator().manual_seed(a.seed)
     t0 = time.time()
+    modules = [m for m in (trunk, loc, reg, policy) if m is not None]
+    # A run can collapse late (g pinned at -1, f constant; no gradient comes back through the
+    # saturated tanh): keep the weights of the best 100-step window of the training loss.
+    best, best_state, best_step, window = float("inf"), None, a.steps, []
     print(f"[{a.method} {meta['task']}] {n_eps} episodes, {len(x)} frames {w}x{h}", flush=True)
     for step in range(1, a.steps + 1):
         idx = torch.randint(0, len(x), (min(a.batch, len(x)),), generator=gen)
@@ -151,10 +157,27 @@ def main(argv=None) -> int:
             loss = loss + a.aux_f * ((f.float() - tgt[idx]) ** 2).sum(dim=1).mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()
+        if a.clip > 0:
+            torch.nn.utils.clip_grad_norm_([p for grp in groups for p in grp["params"]], a.clip)
         opt.step()
+        window.append(loss.item())
+        if step % 100 == 0 and sum(window) / len(window) < best:
+            best = sum(window) / len(window)
+            best_state = [copy.deepcopy(m.state_dict()) for m in modules]
+            best_step = step
+        if step % 100 == 0:
+            window = []
         if step % 100 == 0 or step == a.steps:
+            # g pinned at -1 everywhere is the collapse to a constant f: worth seeing early.
+            f_err = float(((f.detach().float() - tgt[idx]) ** 2).sum(dim=1).sqrt().mean())
             print(f"[{a.method} {meta['task']}] step {step}/{a.steps} loss {loss.item():.4f} "
+                  f"g in [{float(g.detach().min()):.2f}, {float(g.detach().max()):.2f}] |f - target| {f_err:.3f} "
                   f"{time.time() - t0:.0f}s", flush=True)
+    if best_state is not None:
+        for m, sd in zip(modules, best_state):
+            m.load_state_dict(sd)
+        print(f"[{a.method} {meta['task']}] kept the weights of steps {best_step - 99}-{best_step} "
+              f"(mean loss {best:.4f})")
     vision = Vision(trunk, reg).eval()
     policy.eval()
     # Teacher-forced per-head accuracy on the training frames: how well it imitates.
@@ -173,7 +196,8 @@ def main(argv=None) -> int:
         golden_states=[states[i] for i in pick], regression="fc" if reg is not None else None,
         source={"command": "python -m mial_train.train_imitation " + " ".join(argv or sys.argv[1:]),
                 "data_seed": meta["first_seed"], "task": meta["task"], "episodes": n_eps, "frames": len(x),
-                "method": a.method, "steps": a.steps, "aux_f": a.aux_f, "trained": True, "seconds": round(time.time() - t0),
+                "method": a.method, "steps": a.steps, "aux_f": a.aux_f,
+                "kept_step": best_step if best_state is not None else a.steps, "trained": True, "seconds": round(time.time() - t0),
                 "train_head_accuracy": fit, "torch": torch.__version__})
     print(f"wrote {a.out} in {time.time() - t0:.0f}s")
     return 0
