@@ -3,7 +3,7 @@
 # 15 push, 10 pick-and-place, as in the paper), trains the proposed network and the FC
 # baseline on each, exports one bundle per (task, method) into models/, then evaluates
 # each bundle with 20 closed-loop rollouts on layouts the demonstrations never saw.
-#   models/train/run_table2.sh [--background] [STEPS]
+#   models/train/run_table2.sh [--background] [FC_STEPS]
 # Run from the repository root with the trainer's venv as $PYTHON (or python3 on PATH).
 # --background detaches (nohup) and returns at once; follow models/train/table2.log.
 set -euo pipefail
@@ -13,7 +13,7 @@ if [ "${1:-}" = "--background" ]; then
   echo "Table II running in the background (pid $!); progress: tail -f models/train/table2.log"
   exit 0
 fi
-steps=${1:-800}
+steps=${1:-1500}  # FC steps; the score runs use the steps of the recipe below
 py=${PYTHON:-python3}
 demos=${DEMOS:-target/table2-demos}
 cargo build --release --quiet
@@ -24,10 +24,17 @@ for task in reach push pick-place; do
   ./target/release/mial record --task "$task" --episodes "${count[$task]}" --seed 0 --out "$demos/$task" | tee -a "$log"
 done
 demos=$(realpath "$demos")
+# The recipe of the committed bundles (README, "Table II"): auxiliary f loss for both methods;
+# for the score map a frozen localizer (g weight 40, score weight -20).
+score="--sharpness 40 --score-init -20 --freeze-score --lr-loc 0 --aux-f 10"
+declare -A extra=([reach]="--steps 1000 --lr 5e-4" [push]="--steps 600 --lr 3e-4 --seed 1"
+                  [pick-place]="--steps 1000 --lr 5e-4")
 for task in reach push pick-place; do
   for method in score fc; do
+    if [ "$method" = score ]; then flags="$score ${extra[$task]}"; else flags="--steps ${steps:-1500} --aux-f 10"; fi
+    # shellcheck disable=SC2086
     (cd models/train && "$py" -m mial_train.train_imitation --method "$method" --data "$demos/$task" \
-        --steps "$steps" --batch 16 --threads 1 --out "../il-$task-$method") 2>&1 \
+        --batch 16 --threads 1 $flags --out "../il-$task-$method") 2>&1 \
       | grep --line-buffered -v -i warning | tee -a "$log"
   done
 done
