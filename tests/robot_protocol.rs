@@ -144,3 +144,42 @@ fn line_replies_parse_and_resynchronise_on_bad_lines() {
         "a queued request needs its index"
     );
 }
+
+/// Inputs the fuzzers flagged (tests/fixtures/fuzz, see README "Fuzzing"), replayed the way the
+/// `dobot_reply` target feeds them: every chunk size; every frame parsed must stand in the input
+/// verbatim with the checksum of the protocol document's rule (id + ctrl + params, negated).
+#[test]
+fn fuzzer_flagged_inputs_parse_to_valid_frames_in_any_chunking() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/fuzz");
+    let mut cases = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if !path.file_name().unwrap().to_string_lossy().starts_with("dobot_reply") {
+            continue;
+        }
+        cases += 1;
+        let bytes = std::fs::read(&path).unwrap();
+        for chunk in 1..=17 {
+            let mut p = Parser::new();
+            for piece in bytes.chunks(chunk) {
+                let mut rest = piece;
+                while !rest.is_empty() {
+                    let n = p.feed(rest);
+                    rest = &rest[n..];
+                    while let Some(f) = p.next_frame() {
+                        // A frame is only real if the input holds it verbatim, checksum included.
+                        let sum = [f.id, f.ctrl].iter().chain(f.params.iter()).fold(0u8, |s, b| s.wrapping_add(*b));
+                        let mut packet = vec![0xAA, 0xAA, (f.params.len() + 2) as u8, f.id, f.ctrl];
+                        packet.extend_from_slice(&f.params);
+                        packet.push(sum.wrapping_neg());
+                        assert!(bytes.windows(packet.len()).any(|w| w == packet), "{}: {packet:02X?}", path.display());
+                    }
+                    if n == 0 {
+                        p.reset();
+                    }
+                }
+            }
+        }
+    }
+    assert!(cases >= 1, "the flagged inputs are in {}", dir.display());
+}
