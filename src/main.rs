@@ -141,13 +141,15 @@ enum Command {
     ///
     /// Tasks (the paper's Section IV-B), each with 2–3 apples and 1–2 distractors; the target is
     /// the apple first in raster order of the camera image (the farthest from the base):
+    ///
     ///   reach       put the tip within 2 cm of the target
     ///   push        push the target at least 30 cm sideways (toward −y, the image's right)
     ///   pick-place  pick it by suction and put it down at the table's right edge (y ≤ −150 mm)
+    ///
     /// The scripted expert acts on the simulator's true state; `--teleop` hands the keyboard to
     /// you instead (real time). Only successful episodes are written, in the data contract:
-    /// DIR/meta.json and DIR/ep-NNN/{images,states,actions,timestamps}.npy.
-    #[command(after_help = format!("Teleop keys: {}", cli::teleop::KEYS))]
+    /// DIR/meta.json and DIR/ep-NNN/{images,states,actions,timestamps,targets}.npy.
+    #[command(verbatim_doc_comment, after_help = format!("Teleop keys: {}", cli::teleop::KEYS))]
     Record {
         /// reach, push or pick-place.
         #[arg(long, value_parser = parse_task)]
