@@ -1,6 +1,7 @@
 """Write a mial model bundle (DESIGN.md): ONNX graphs, manifest.toml, golden pairs."""
 from __future__ import annotations
 
+import argparse
 import hashlib
 import json
 import os
@@ -166,3 +167,11 @@ def write_bundle(out: Path, *, name: str, vision, loc: Localizer | None, policy:
     manifest["source"] = source
     manifest["files"] = {f: hashlib.sha256((out / f).read_bytes()).hexdigest() for f in files}
     (out / "manifest.toml").write_text(_toml(manifest))
+
+
+def add_run_args(ap) -> None:
+    """The options every trainer shares: seed, threads, bf16 autocast, output bundle."""
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=True)
+    ap.add_argument("--out", type=Path, required=True)

@@ -26,7 +26,7 @@ import torch
 from torch import nn
 import torch.nn.functional as F
 
-from .bundle import write_bundle
+from .bundle import add_run_args, write_bundle
 from .model import HEAD_SIZES, Localizer, Policy, Regression, Trunk
 
 MEAN, STD = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
@@ -107,10 +107,7 @@ def main(argv=None) -> int:
     ap.add_argument("--aux-f", type=float, default=0.0,
                     help="weight of an auxiliary squared error on f against the recorded target (0: off)")
     ap.add_argument("--clip", type=float, default=1.0, help="gradient-norm clip (0: off)")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=True)
-    ap.add_argument("--out", type=Path, required=True)
+    add_run_args(ap)
     a = ap.parse_args(argv)
     torch.manual_seed(a.seed)
     torch.set_num_threads(a.threads)

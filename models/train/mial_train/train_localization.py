@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .bundle import write_bundle
+from .bundle import add_run_args, write_bundle
 from .model import Localizer, Regression, Trunk
 
 MEAN, STD = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
@@ -105,10 +105,7 @@ def main(argv=None) -> int:
                     help="initial 1x1 weight on g (fixed for the plain softmax)")
     ap.add_argument("--score-init", type=float, default=0.0,
                     help="initial score-map weight (learnt unless --score-weight freezes it)")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=True)
-    ap.add_argument("--out", type=Path, required=True)
+    add_run_args(ap)
     a = ap.parse_args(argv)
     torch.manual_seed(a.seed)
     torch.set_num_threads(a.threads)
