@@ -10,6 +10,8 @@ use mial::localize::Kernel;
 use mial::policy::Sampling;
 
 fn bench(c: &mut Criterion) {
+    // As the binary runs (src/heap.rs).
+    mial::heap::keep_freed_memory();
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/models/paper-score-120");
     let mut bundle = Bundle::open(dir).unwrap();
     let case = load_cases(dir.as_ref(), &bundle.manifest).unwrap().remove(0);

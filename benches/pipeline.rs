@@ -16,6 +16,8 @@ use mial::pipeline::Brain;
 use mial::rig::Rig;
 
 fn bench(c: &mut Criterion) {
+    // As the binary runs (src/heap.rs).
+    mial::heap::keep_freed_memory();
     let profile = Profile::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("firmware-config/sim.toml")).unwrap();
     let mut rig = Rig::open(&profile, None).unwrap();
     rig.arm.start(mial::robot::Gripper::Open).unwrap();

@@ -36,6 +36,8 @@ pub mod golden;
 #[cfg(feature = "inference")]
 pub mod graph;
 #[cfg(feature = "inference")]
+pub mod heap;
+#[cfg(feature = "inference")]
 pub mod heatmap;
 pub mod localize;
 #[cfg(feature = "inference")]

@@ -17,7 +17,7 @@ static ALLOC: mial::telemetry::CountingAlloc = mial::telemetry::CountingAlloc;
 /// mial runs multi-instance-aware imitation-learning policies (a CNN, a spatial softmax
 /// with a score map, an autoregressive MLP) exported from PyTorch to ONNX, with tract.
 #[derive(Parser)]
-#[command(version, about, long_about = None, after_help = "Environment:\n  MIAL_LOCALIZE_KERNEL=scalar|avx2|avx512|neon|auto   force a localization kernel (default: auto, the best this CPU runs)\n  MIAL_THREADS=N   threads for tract's matrix products (needs the `multithread` feature; default 1)")]
+#[command(version, about, long_about = None, after_help = "Environment:\n  MIAL_LOCALIZE_KERNEL=scalar|avx2|avx512|neon|auto   force a localization kernel (default: auto, the best this CPU runs)\n  MIAL_THREADS=N   threads for tract's matrix products (needs the `multithread` feature; default 1)\n  MIAL_KEEP_HEAP=0   return freed memory to the system each frame (glibc default; slower, see README \"Latency\")")]
 struct Args {
     /// What to do; without one, `mial` runs the simulated arm (`mial run`).
     #[command(subcommand)]
@@ -409,6 +409,9 @@ fn run(args: Args) -> Result<(), CliError> {
 
 fn main() -> ExitCode {
     let args = Args::parse();
+    if std::env::var_os("MIAL_KEEP_HEAP").is_none_or(|v| v != "0") {
+        mial::heap::keep_freed_memory();
+    }
     if let Ok(n) = std::env::var("MIAL_THREADS") {
         let set = n.parse().map_err(|_| format!("MIAL_THREADS={n}: not a number")).and_then(mial::graph::set_threads);
         if let Err(e) = set {

@@ -12,6 +12,10 @@ cargo build --release --quiet
 median() { "$py" -c 'import json,sys; print(json.load(sys.stdin)["vision_ms"]["p50"])'; }
 tract_ms=$(./target/release/mial bench "$bundle" --runs "$runs" --json | median)
 echo "tract (mial bench, 1 thread): median ${tract_ms} ms"
+# The same binary as before the heap change (src/heap.rs): freed activations go back to the
+# system each frame, as glibc does by default.
+churn_ms=$(MIAL_KEEP_HEAP=0 ./target/release/mial bench "$bundle" --runs "$runs" --json | median)
+echo "tract, MIAL_KEEP_HEAP=0 (glibc's default): median ${churn_ms} ms, kept/default heap = $("$py" -c "print(f'{$churn_ms/$tract_ms:.2f}')")"
 if [[ -n "${MIAL_MULTITHREAD_BIN:-}" ]]; then
   tract2_ms=$(MIAL_THREADS=2 "$MIAL_MULTITHREAD_BIN" bench "$bundle" --runs "$runs" --json | median)
   echo "tract (MIAL_THREADS=2): median ${tract2_ms} ms, 1-thread/2-thread = $("$py" -c "print(f'{$tract_ms/$tract2_ms:.2f}')")"

@@ -11,6 +11,11 @@ the loss is the sum of the four heads' cross-entropies. With --aux-f 0 nothing s
 whatever localization appears, appears from imitating the actions (the paper's setting).
 --aux-f W adds W times the squared error of f against the target's position the simulator
 recorded (targets.npy): privileged at training only, never an input, same for both methods.
+--policy-steps K then freezes the vision half and fits the policy alone, full batch, on the f
+the frozen network produces for every demonstrated frame: end to end, the 16-7 policy sees an
+f that moves under it and stops at 0.63-0.89 accuracy on dx/dy; on a fixed f it fits the
+demonstrations exactly in seconds. --val DIR reports |f - target| and the per-head accuracy
+on held-out demonstrations (e.g. `mial record --seed 1000`), so over-fitting shows.
 """
 from __future__ import annotations
 
@@ -90,6 +95,34 @@ def one_hot_prev(cls: torch.Tensor) -> torch.Tensor:
     return prev
 
 
+def locate(vision, loc, x: torch.Tensor) -> torch.Tensor:
+    with torch.no_grad():
+        return torch.cat([(loc(vision(x[i:i + 128])) if loc is not None else vision(x[i:i + 128]))
+                          for i in range(0, len(x), 128)])
+
+
+def head_accuracy(policy, fs, c, cls, prev) -> list[float]:
+    with torch.no_grad():
+        logits = policy(fs, c, prev)
+    return [float((logits[:, off:off + n].argmax(1) == cls[:, i]).float().mean())
+            for i, (off, n) in enumerate(zip(OFFSETS, HEAD_SIZES))]
+
+
+def fit_policy(policy, fs, c, cls, prev, steps: int, lr: float, tag: str) -> None:
+    opt = torch.optim.Adam(policy.parameters(), lr=lr)
+    policy.train()
+    for step in range(1, steps + 1):
+        logits = policy(fs, c, prev)
+        loss = sum(F.cross_entropy(logits[:, off:off + n], cls[:, i])
+                   for i, (off, n) in enumerate(zip(OFFSETS, HEAD_SIZES)))
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if step % 1000 == 0 or step == steps:
+            print(f"{tag} policy step {step}/{steps} loss {loss.item():.4f}", flush=True)
+    policy.eval()
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--method", required=True, choices=["score", "fc"])
@@ -107,6 +140,10 @@ def main(argv=None) -> int:
     ap.add_argument("--aux-f", type=float, default=0.0,
                     help="weight of an auxiliary squared error on f against the recorded target (0: off)")
     ap.add_argument("--clip", type=float, default=1.0, help="gradient-norm clip (0: off)")
+    ap.add_argument("--policy-steps", type=int, default=0,
+                    help="full-batch steps fitting the policy alone on the frozen network's f (0: off)")
+    ap.add_argument("--lr-policy", type=float, default=3e-3, help="Adam lr of the --policy-steps stage")
+    ap.add_argument("--val", type=Path, help="held-out `mial record` directory to report on (never trained on)")
     add_run_args(ap)
     a = ap.parse_args(argv)
     torch.manual_seed(a.seed)
@@ -177,14 +214,21 @@ def main(argv=None) -> int:
               f"(mean loss {best:.4f})")
     vision = Vision(trunk, reg).eval()
     policy.eval()
+    tag = f"[{a.method} {meta['task']}]"
+    fs = locate(vision, loc, x)
+    if a.policy_steps > 0:
+        fit_policy(policy, fs, c, cls, prev, a.policy_steps, a.lr_policy, tag)
     # Teacher-forced per-head accuracy on the training frames: how well it imitates.
-    with torch.no_grad():
-        fs = torch.cat([(loc(vision(x[i:i + 128])) if loc is not None else vision(x[i:i + 128]))
-                        for i in range(0, len(x), 128)])
-        logits = policy(fs, c, prev)
-        fit = [float((logits[:, off:off + n].argmax(1) == cls[:, i]).float().mean())
-               for i, (off, n) in enumerate(zip(OFFSETS, HEAD_SIZES))]
-    print(f"[{a.method} {meta['task']}] teacher-forced train accuracy per head {[round(v, 3) for v in fit]}")
+    fit = head_accuracy(policy, fs, c, cls, prev)
+    print(f"{tag} teacher-forced train accuracy per head {[round(v, 3) for v in fit]}")
+    val = None
+    if a.val is not None:
+        vx, vc, vcls, vtgt, *_ = load(a.val)
+        vfs = locate(vision, loc, vx)
+        val = {"frames": len(vx), "f_error": float((vfs - vtgt).norm(dim=1).mean()),
+               "head_accuracy": head_accuracy(policy, vfs, vc, vcls, one_hot_prev(vcls))}
+        print(f"{tag} held-out {a.val}: {val['frames']} frames, mean |f - target| {val['f_error']:.3f}, "
+              f"accuracy per head {[round(v, 3) for v in val['head_accuracy']]}")
     rng = np.random.default_rng(a.seed)
     pick = rng.choice(len(raw), size=min(3, len(raw)), replace=False)
     write_bundle(
@@ -195,7 +239,8 @@ def main(argv=None) -> int:
                 "data_seed": meta["first_seed"], "task": meta["task"], "episodes": n_eps, "frames": len(x),
                 "method": a.method, "steps": a.steps, "aux_f": a.aux_f,
                 "kept_step": best_step if best_state is not None else a.steps, "trained": True, "seconds": round(time.time() - t0),
-                "train_head_accuracy": fit, "torch": torch.__version__})
+                "train_head_accuracy": fit, "policy_steps": a.policy_steps,
+                **({f"val_{k}": v for k, v in val.items()} if val else {}), "torch": torch.__version__})
     print(f"wrote {a.out} in {time.time() - t0:.0f}s")
     return 0
 
