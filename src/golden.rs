@@ -16,7 +16,9 @@ use crate::policy::Sampling;
 /// `x` is one f32 rounding of `p·scale + offset` against PyTorch's `(p/255 − mean)/std`;
 /// `g` differs because tract and PyTorch sum the 3×3 convolutions in different orders
 /// (a layout or weight mistake moves g by ~1e-1); `f` is in unit image coordinates, where
-/// 1e-5 is 0.001 px on a 120 px image; `logits` are small MLP outputs.
+/// 1e-5 is 0.001 px on a 120 px image. `logits` is relative, |Δ| / max(1, |logit|): a policy
+/// fitted to its demonstrations (`--policy-steps`) has logits of ±200, where one f32 rounding
+/// of a 16-wide sum is already ~1e-5 and tract's and PyTorch's summation orders differ by 1e-4.
 pub const TOLERANCE: Tolerance = Tolerance { x: 1e-6, g: 2e-5, f: 1e-5, logits: 1e-4 };
 
 /// Maximum absolute differences allowed (or measured) per stage.
@@ -28,7 +30,7 @@ pub struct Tolerance {
     pub g: f32,
     /// Keypoint.
     pub f: f32,
-    /// Policy logits.
+    /// Policy logits, relative to their magnitude where it exceeds 1.
     pub logits: f32,
 }
 
@@ -153,6 +155,14 @@ fn max_abs(a: &[f32], b: &[f32]) -> f32 {
     a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
 }
 
+/// Largest |a − b| / max(1, |b|): absolute below 1, relative above.
+fn max_relative(a: &[f32], b: &[f32]) -> f32 {
+    if a.len() != b.len() {
+        return f32::INFINITY;
+    }
+    a.iter().zip(b).map(|(x, y)| (x - y).abs() / y.abs().max(1.0)).fold(0.0, f32::max)
+}
+
 /// Runs every golden case of the bundle in `dir` through the runtime with `kernel`.
 pub fn check(dir: &Path, kernel: Kernel) -> Result<Parity, ParityError> {
     Ok(check_bundle(dir, Bundle::open(dir)?, kernel)?.0)
@@ -177,7 +187,7 @@ pub fn check_bundle(dir: &Path, mut bundle: Bundle, kernel: Kernel) -> Result<(P
         }
         d.f = d.f.max(max_abs(&out.f, &case.f));
         if let Some(logits) = &case.logits {
-            d.logits = d.logits.max(max_abs(engine.logits(), logits));
+            d.logits = d.logits.max(max_relative(engine.logits(), logits));
         }
         let ours: Vec<i64> = out.actions.iter().map(|a| a.index as i64).collect();
         if case.actions.as_deref().is_none_or(|a| a == ours.as_slice()) {

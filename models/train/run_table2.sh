@@ -22,16 +22,20 @@ log=models/train/table2.log
 declare -A count=([reach]=15 [push]=15 [pick-place]=10)
 for task in reach push pick-place; do
   ./target/release/mial record --task "$task" --episodes "${count[$task]}" --seed 0 --out "$demos/$task" | tee -a "$log"
+  # Held out, for the trainer's report only: the layouts the evaluation below runs on.
+  ./target/release/mial record --task "$task" --episodes 20 --seed 1000 --out "$demos/$task-val" | tee -a "$log"
 done
 demos=$(realpath "$demos")
 # The recipe of the committed bundles (README, "Table II"): auxiliary f loss for both methods;
-# for the score map a frozen localizer (g weight 40, score weight -20).
+# for the score map a frozen localizer (g weight 40, score weight -20); then, for both, the
+# policy fitted alone on the frozen network's f (--policy-steps).
 score="--sharpness 40 --score-init -20 --freeze-score --lr-loc 0 --aux-f 10"
 declare -A extra=([reach]="--steps 1000 --lr 5e-4" [push]="--steps 600 --lr 3e-4 --seed 1"
                   [pick-place]="--steps 1000 --lr 5e-4")
 for task in reach push pick-place; do
   for method in score fc; do
     if [ "$method" = score ]; then flags="$score ${extra[$task]}"; else flags="--steps ${steps:-1500} --aux-f 10"; fi
+    flags="$flags --policy-steps 5000 --val $demos/$task-val"
     # shellcheck disable=SC2086
     (cd models/train && "$py" -m mial_train.train_imitation --method "$method" --data "$demos/$task" \
         --batch 16 --threads 1 $flags --out "../il-$task-$method") 2>&1 \

@@ -95,7 +95,7 @@ pub fn run(dir: &Path, json: bool, out: &mut impl Write) -> Result<(), CliError>
     let d = &parity.max_diff;
     writeln!(
         out,
-        "parity    {} golden case(s): max |Δx| {:.1e}, |Δg| {:.1e}, |Δf| {:.1e}, |Δlogits| {:.1e}, kernel vs localize.onnx {:.1e}, actions equal {}/{} → {}",
+        "parity    {} golden case(s): max |Δx| {:.1e}, |Δg| {:.1e}, |Δf| {:.1e}, Δlogits (relative) {:.1e}, kernel vs localize.onnx {:.1e}, actions equal {}/{} → {}",
         parity.cases, d.x, d.g, d.f, d.logits, parity.kernel_vs_graph, parity.actions_equal, parity.cases,
         if parity.passes() { "OK" } else { "FAIL" }
     )?;
