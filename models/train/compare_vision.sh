@@ -10,6 +10,8 @@ runs=${2:-200}
 py=${PYTHON:-python3}
 cargo build --release --quiet
 median() { "$py" -c 'import json,sys; print(json.load(sys.stdin)["vision_ms"]["p50"])'; }
+# A discarded first run: on these shared hosts the first process after a quiet spell runs slow.
+./target/release/mial bench "$bundle" --runs "$runs" --json > /dev/null
 tract_ms=$(./target/release/mial bench "$bundle" --runs "$runs" --json | median)
 echo "tract (mial bench, 1 thread): median ${tract_ms} ms"
 # The same binary as before the heap change (src/heap.rs): freed activations go back to the
