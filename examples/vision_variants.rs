@@ -1,9 +1,10 @@
-//! Times a `vision.onnx` in tract as mial loads it (f32) or translated to f16, and can list the
-//! optimised graph's ops: the measurement behind README "Latency" (what was tried).
+//! Times a `vision.onnx` in tract as mial loads it (f32), with tract's channel-last rewrite of
+//! the convolutions (nhwc), or translated to f16, and can list the optimised graph's ops: the
+//! measurements behind README "Latency" (what was tried).
 //!
 //!     cargo run --release --example vision_variants -- models/paper-score-120/vision.onnx 120 f16
 //!
-//! Arguments: the graph, the input side (square), `f32` (default) or `f16`. `RUNS=N` sets the
+//! Arguments: the graph, the input side (square), `f32` (default), `nhwc` or `f16`. `RUNS=N` sets the
 //! timed runs (default 60); `SHOW=1` prints every node of the optimised graph.
 
 use std::sync::Arc;
@@ -30,31 +31,47 @@ fn median_ms(plan: &Arc<TypedRunnableModel>, input: Tensor, runs: usize) -> Trac
 }
 
 fn main() -> TractResult<()> {
+    // As the mial binary runs (src/heap.rs).
+    mial::heap::keep_freed_memory();
     let args: Vec<String> = std::env::args().collect();
     let (Some(path), Some(side)) = (args.get(1), args.get(2).and_then(|s| s.parse::<usize>().ok())) else {
-        eprintln!("usage: vision_variants VISION.onnx SIDE [f32|f16]");
+        eprintln!("usage: vision_variants VISION.onnx SIDE [f32|nhwc|f16]");
         std::process::exit(2);
     };
-    let precision = args.get(3).map_or("f32", String::as_str);
+    let variant = args.get(3).map_or("f32", String::as_str);
     let runs = std::env::var("RUNS").ok().and_then(|r| r.parse().ok()).unwrap_or(60);
     let shape = [1, 3, side, side];
     let mut typed =
         tract_onnx::onnx().model_for_path(path)?.with_input_fact(0, f32::fact(shape).into())?.into_typed()?;
-    let input = match precision {
+    let input = match variant {
         "f32" => Tensor::zero::<f32>(&shape)?,
+        "nhwc" => {
+            // tract's own layout rewrite: every convolution channel-last, moves around it.
+            let nhwc = tract_onnx::tract_core::transform::get_transform("conv_nhwc")?
+                .ok_or_else(|| TractError::msg("this tract has no conv_nhwc transform"))?;
+            // After declutter: declutter folds a lone Conv's moves straight back.
+            typed.declutter()?;
+            nhwc.transform(&mut typed)?;
+            Tensor::zero::<f32>(&shape)?
+        }
         "f16" => {
             FloatPrecisionTranslator::new(f32::datum_type(), f16::datum_type()).transform(&mut typed)?;
             Tensor::zero::<f16>(&shape)?
         }
-        other => return Err(TractError::msg(format!("precision {other}: expected f32 or f16"))),
+        other => return Err(TractError::msg(format!("variant {other}: expected f32, nhwc or f16"))),
     };
-    let optimised = typed.into_optimized()?;
+    let optimised = if variant == "nhwc" {
+        typed.optimize()?;
+        typed
+    } else {
+        typed.into_optimized()?
+    };
     if std::env::var_os("SHOW").is_some() {
         for node in optimised.nodes() {
             println!("{} {}", node.name, node.op.name());
         }
     }
     let plan = optimised.into_runnable()?;
-    println!("{precision}: median {:.2} ms over {runs} runs", median_ms(&plan, input, runs)?);
+    println!("{variant}: median {:.2} ms over {runs} runs", median_ms(&plan, input, runs)?);
     Ok(())
 }
