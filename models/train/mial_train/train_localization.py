@@ -10,6 +10,7 @@ All share the Fig. 2 trunk, Adam, and an MSE position loss on f (unit image coor
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import sys
 import time
@@ -105,6 +106,10 @@ def main(argv=None) -> int:
                     help="initial 1x1 weight on g (fixed for the plain softmax)")
     ap.add_argument("--score-init", type=float, default=0.0,
                     help="initial score-map weight (learnt unless --score-weight freezes it)")
+    ap.add_argument("--clip", type=float, default=0.0, help="gradient-norm clip (0: off)")
+    ap.add_argument("--keep-best", action="store_true",
+                    help="export the weights of the 100-step window with the lowest mean training loss "
+                         "(a run can collapse late: f pinned near the mean label, loss ~0.095)")
     add_run_args(ap)
     a = ap.parse_args(argv)
     torch.manual_seed(a.seed)
@@ -127,6 +132,7 @@ def main(argv=None) -> int:
     opt = torch.optim.Adam(groups)
     gen = torch.Generator().manual_seed(a.seed)
     t0 = time.time()
+    best, best_state, best_step, window = float("inf"), None, a.steps, []
     for step in range(1, a.steps + 1):
         idx = torch.randint(0, len(x), (min(a.batch, len(x)),), generator=gen)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=a.bf16):
@@ -134,18 +140,29 @@ def main(argv=None) -> int:
         loss = ((f.float() - y[idx]) ** 2).sum(dim=1).mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()
+        if a.clip > 0:
+            torch.nn.utils.clip_grad_norm_(net.parameters(), a.clip)
         opt.step()
+        window.append(loss.item())
+        if a.keep_best and step % 100 == 0:
+            if sum(window) / len(window) < best:
+                best, best_step = sum(window) / len(window), step
+                best_state = copy.deepcopy(net.state_dict())
+            window = []
         if step % 100 == 0 or step == a.steps:
             msg = f"[{a.method} n={a.n_train}] step {step}/{a.steps} loss {loss.item():.5f} {time.time() - t0:.0f}s"
             if val is not None and (step % 500 == 0 or step == a.steps):
                 msg += f" val-acc {accuracy(net, val[0], val[1], size) * 100:.1f}%"
             print(msg, flush=True)
+    if best_state is not None:
+        net.load_state_dict(best_state)
+        print(f"[{a.method} n={a.n_train}] kept the weights of steps {best_step - 99}-{best_step} (mean loss {best:.5f})")
     net.eval()
-    extra = {}
+    extra = {"kept_step": best_step} if best_state is not None else {}
     if val is not None:
         # PyTorch's own score on the first scenes of the val stream: `cargo test` checks that
         # `mial eval` on the same stream agrees, through tract and the SIMD localizer.
-        extra = {"val_accuracy": accuracy(net, val[0], val[1], size), "val_n": len(val[0]), "val_seed": val[3]["seed"]}
+        extra |= {"val_accuracy": accuracy(net, val[0], val[1], size), "val_n": len(val[0]), "val_seed": val[3]["seed"]}
         net.eval()
     rng = np.random.default_rng(a.seed)
     pick = rng.choice(len(raw), size=min(3, len(raw)), replace=False)
