@@ -135,10 +135,14 @@ fn recording_writes_episodes_at_the_control_rate_in_the_data_contract() {
     assert_eq!((states.len(), actions.len(), stamps.len()), (4 * t as usize, 4 * t as usize, t as usize));
     // The first state is the home pose in the bundle's units (cm), gripper open.
     assert_eq!(&states[..4], &[22.0, 0.0, 6.0, 0.0]);
-    // One frame per 5 Hz tick (stamped when captured, a few ms into its tick).
+    // One frame per 5 Hz tick: no tick skipped or doubled, and no drift. Frames are stamped when
+    // captured, a few ms into their tick (more on a loaded machine), so a single interval may be
+    // off by that delay, but never by half a tick, and the capture delay cannot accumulate.
     for pair in stamps.windows(2) {
-        assert!((pair[1] - pair[0] - 0.2).abs() < 0.01, "{pair:?}");
+        assert!((pair[1] - pair[0] - 0.2).abs() < 0.1, "{pair:?}");
     }
+    let span = stamps[stamps.len() - 1] - stamps[0];
+    assert!((span - 0.2 * (t - 1) as f64).abs() < 0.1, "{t} frames over {span} s");
     for a in actions.chunks(4) {
         assert!(a[..3].iter().all(|v| (-1..=1).contains(v)) && (0..=1).contains(&a[3]), "{a:?}");
     }
