@@ -95,6 +95,12 @@ def one_hot_prev(cls: torch.Tensor) -> torch.Tensor:
     return prev
 
 
+def heads_loss(logits: torch.Tensor, cls: torch.Tensor) -> torch.Tensor:
+    """Eq. 1 under teacher forcing: the sum of the four heads' cross-entropies."""
+    return sum(F.cross_entropy(logits[:, off:off + n], cls[:, i])
+               for i, (off, n) in enumerate(zip(OFFSETS, HEAD_SIZES)))
+
+
 def locate(vision, loc, x: torch.Tensor) -> torch.Tensor:
     with torch.no_grad():
         return torch.cat([(loc(vision(x[i:i + 128])) if loc is not None else vision(x[i:i + 128]))
@@ -113,8 +119,7 @@ def fit_policy(policy, fs, c, cls, prev, steps: int, lr: float, tag: str) -> Non
     policy.train()
     for step in range(1, steps + 1):
         logits = policy(fs, c, prev)
-        loss = sum(F.cross_entropy(logits[:, off:off + n], cls[:, i])
-                   for i, (off, n) in enumerate(zip(OFFSETS, HEAD_SIZES)))
+        loss = heads_loss(logits, cls)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -185,8 +190,7 @@ def main(argv=None) -> int:
         # The localizer in f32: score differences of neighbouring cells (1/(H*W)) vanish in bf16.
         f = loc(g.float()) if loc is not None else reg(g.float())
         logits = policy(f.float(), c[idx], prev[idx])
-        loss = sum(F.cross_entropy(logits[:, off:off + n], cls[idx, i])
-                   for i, (off, n) in enumerate(zip(OFFSETS, HEAD_SIZES)))
+        loss = heads_loss(logits, cls[idx])
         if a.aux_f > 0:
             loss = loss + a.aux_f * ((f.float() - tgt[idx]) ** 2).sum(dim=1).mean()
         opt.zero_grad(set_to_none=True)
