@@ -20,7 +20,6 @@ on held-out demonstrations (e.g. `mial record --seed 1000`), so over-fitting sho
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import sys
 import time
@@ -31,7 +30,7 @@ import torch
 from torch import nn
 import torch.nn.functional as F
 
-from .bundle import add_run_args, write_bundle
+from .bundle import BestWindow, add_run_args, write_bundle
 from .model import HEAD_SIZES, Localizer, Policy, Regression, Trunk
 
 MEAN, STD = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
@@ -181,7 +180,7 @@ def main(argv=None) -> int:
     modules = [m for m in (trunk, loc, reg, policy) if m is not None]
     # A run can collapse late (g pinned at -1, f constant; no gradient comes back through the
     # saturated tanh): keep the weights of the best 100-step window of the training loss.
-    best, best_state, best_step, window = float("inf"), None, a.steps, []
+    keep = BestWindow(modules)
     print(f"[{a.method} {meta['task']}] {n_eps} episodes, {len(x)} frames {w}x{h}", flush=True)
     for step in range(1, a.steps + 1):
         idx = torch.randint(0, len(x), (min(a.batch, len(x)),), generator=gen)
@@ -198,24 +197,16 @@ def main(argv=None) -> int:
         if a.clip > 0:
             torch.nn.utils.clip_grad_norm_([p for grp in groups for p in grp["params"]], a.clip)
         opt.step()
-        window.append(loss.item())
-        if step % 100 == 0 and sum(window) / len(window) < best:
-            best = sum(window) / len(window)
-            best_state = [copy.deepcopy(m.state_dict()) for m in modules]
-            best_step = step
-        if step % 100 == 0:
-            window = []
+        keep.add(step, loss.item())
         if step % 100 == 0 or step == a.steps:
             # g pinned at -1 everywhere is the collapse to a constant f: worth seeing early.
             f_err = float(((f.detach().float() - tgt[idx]) ** 2).sum(dim=1).sqrt().mean())
             print(f"[{a.method} {meta['task']}] step {step}/{a.steps} loss {loss.item():.4f} "
                   f"g in [{float(g.detach().min()):.2f}, {float(g.detach().max()):.2f}] |f - target| {f_err:.3f} "
                   f"{time.time() - t0:.0f}s", flush=True)
-    if best_state is not None:
-        for m, sd in zip(modules, best_state):
-            m.load_state_dict(sd)
-        print(f"[{a.method} {meta['task']}] kept the weights of steps {best_step - 99}-{best_step} "
-              f"(mean loss {best:.4f})")
+    if keep.restore():
+        print(f"[{a.method} {meta['task']}] kept the weights of steps {keep.step - 99}-{keep.step} "
+              f"(mean loss {keep.best:.4f})")
     vision = Vision(trunk, reg).eval()
     policy.eval()
     tag = f"[{a.method} {meta['task']}]"
@@ -242,7 +233,7 @@ def main(argv=None) -> int:
         source={"command": "python -m mial_train.train_imitation " + " ".join(argv or sys.argv[1:]),
                 "data_seed": meta["first_seed"], "task": meta["task"], "episodes": n_eps, "frames": len(x),
                 "method": a.method, "steps": a.steps, "aux_f": a.aux_f,
-                "kept_step": best_step if best_state is not None else a.steps, "trained": True, "seconds": round(time.time() - t0),
+                "kept_step": keep.step or a.steps, "trained": True, "seconds": round(time.time() - t0),
                 "train_head_accuracy": fit, "policy_steps": a.policy_steps,
                 **({f"val_{k}": v for k, v in val.items()} if val else {}), "torch": torch.__version__})
     print(f"wrote {a.out} in {time.time() - t0:.0f}s")

@@ -10,7 +10,6 @@ All share the Fig. 2 trunk, Adam, and an MSE position loss on f (unit image coor
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import sys
 import time
@@ -20,7 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .bundle import add_run_args, write_bundle
+from .bundle import BestWindow, add_run_args, write_bundle
 from .model import Localizer, Regression, Trunk
 
 MEAN, STD = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
@@ -132,7 +131,7 @@ def main(argv=None) -> int:
     opt = torch.optim.Adam(groups)
     gen = torch.Generator().manual_seed(a.seed)
     t0 = time.time()
-    best, best_state, best_step, window = float("inf"), None, a.steps, []
+    keep = BestWindow([net]) if a.keep_best else None
     for step in range(1, a.steps + 1):
         idx = torch.randint(0, len(x), (min(a.batch, len(x)),), generator=gen)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=a.bf16):
@@ -143,22 +142,18 @@ def main(argv=None) -> int:
         if a.clip > 0:
             torch.nn.utils.clip_grad_norm_(net.parameters(), a.clip)
         opt.step()
-        window.append(loss.item())
-        if a.keep_best and step % 100 == 0:
-            if sum(window) / len(window) < best:
-                best, best_step = sum(window) / len(window), step
-                best_state = copy.deepcopy(net.state_dict())
-            window = []
+        if keep is not None:
+            keep.add(step, loss.item())
         if step % 100 == 0 or step == a.steps:
             msg = f"[{a.method} n={a.n_train}] step {step}/{a.steps} loss {loss.item():.5f} {time.time() - t0:.0f}s"
             if val is not None and (step % 500 == 0 or step == a.steps):
                 msg += f" val-acc {accuracy(net, val[0], val[1], size) * 100:.1f}%"
             print(msg, flush=True)
-    if best_state is not None:
-        net.load_state_dict(best_state)
-        print(f"[{a.method} n={a.n_train}] kept the weights of steps {best_step - 99}-{best_step} (mean loss {best:.5f})")
+    extra = {}
+    if keep is not None and keep.restore():
+        print(f"[{a.method} n={a.n_train}] kept the weights of steps {keep.step - 99}-{keep.step} (mean loss {keep.best:.5f})")
+        extra["kept_step"] = keep.step
     net.eval()
-    extra = {"kept_step": best_step} if best_state is not None else {}
     if val is not None:
         # PyTorch's own score on the first scenes of the val stream: `cargo test` checks that
         # `mial eval` on the same stream agrees, through tract and the SIMD localizer.
