@@ -369,7 +369,8 @@ fn run(args: Args) -> Result<(), CliError> {
                 writeln!(
                     out,
                     "{} on {}: success {:.1} % over {} episodes (seeds {}..), {:.1} ticks/episode, {} misses, \
-                     named instance chosen {:.1} % (order {}), median model {:.1} ms",
+                     named instance chosen {:.1} % (order {}), failed episodes ended {:.0} mm short (median), \
+                     median model {:.1} ms",
                     r.task,
                     r.bundle,
                     r.success_rate * 100.0,
@@ -379,6 +380,7 @@ fn run(args: Args) -> Result<(), CliError> {
                     r.misses,
                     r.chose_named_instance * 100.0,
                     r.order,
+                    r.median_shortfall_failed_mm,
                     r.median_vision_ms
                 )?;
             }

@@ -68,17 +68,24 @@ fn success_criteria_follow_the_paper() {
     // Reach: within 2 cm of the object's top.
     let mut w = World::new([205.0, 105.0, 25.0], start.clone());
     assert!(Task::Reach.succeeded(&w, &start, 0));
+    assert_eq!(Task::Reach.shortfall_mm(&w, &start, 0), 0.0);
     w.tip = [225.0, 100.0, 25.0];
     assert!(!Task::Reach.succeeded(&w, &start, 0), "25 mm off");
+    // sqrt(25² + 10²) = 26.93 mm from the top, 6.93 beyond the tolerance.
+    assert!((Task::Reach.shortfall_mm(&w, &start, 0) - 6.926).abs() < 1e-2);
     // Push: 30 cm of horizontal travel.
     w.objects[0].y = 100.0 - 299.0;
     assert!(!Task::Push.succeeded(&w, &start, 0));
+    assert!((Task::Push.shortfall_mm(&w, &start, 0) - 1.0).abs() < 1e-3, "1 mm still to push");
     w.objects[0].y = 100.0 - 300.5;
     assert!(Task::Push.succeeded(&w, &start, 0));
     // Pick-and-place: released at the edge, not merely carried there.
     w.objects[0] = Object { y: -160.0, held: true, ..start[0] };
     w.gripper = Gripper::Closed;
     assert!(!Task::PickPlace.succeeded(&w, &start, 0));
+    assert_eq!(Task::PickPlace.shortfall_mm(&w, &start, 0), 0.0, "at the edge, only not released");
+    let far = vec![Object { y: -100.0, ..start[0] }];
+    assert_eq!(Task::PickPlace.shortfall_mm(&World::new([0.0; 3], far.clone()), &far, 0), 50.0);
     w.set_gripper(Gripper::Open);
     assert!(Task::PickPlace.succeeded(&w, &start, 0));
 }
@@ -100,6 +107,7 @@ fn the_expert_does_every_task_through_the_loop_and_the_serial_link() {
             )
             .unwrap();
             assert!(out.success, "{task:?} seed {seed}: {out:?}");
+            assert_eq!(out.shortfall_mm, 0.0, "{task:?} seed {seed}");
             assert_eq!((out.misses, out.outside_box), (0, 0), "{task:?} seed {seed}");
             assert_eq!(out.engaged, out.target, "{task:?} seed {seed}: went for the named instance");
             assert!(out.ticks < task.max_ticks() / 2 + 10, "{task:?}: {} ticks", out.ticks);

@@ -65,6 +65,8 @@ pub struct EpisodeOutcome {
     pub target: usize,
     /// Index of the instance the arm went for (see [`Task::engaged`]).
     pub engaged: usize,
+    /// How far from done it ended, mm (see [`Task::shortfall_mm`]).
+    pub shortfall_mm: f32,
     /// Why the loop ended early, if it did (an alarm, a lost link).
     pub error: Option<String>,
     /// Median model time per tick, ms.
@@ -148,6 +150,7 @@ pub fn run(
         outside_box: peer_stats.outside_box,
         target,
         engaged: spec.task.engaged(&w, &objects),
+        shortfall_mm: spec.task.shortfall_mm(&w, &objects, target),
         error: result.err().map(|e| e.to_string()),
         median_vision_ms: stats.histogram(pipeline::Stage::Vision).quantile(0.5).as_secs_f64() * 1e3,
     })

@@ -63,6 +63,8 @@ pub struct RolloutReport {
     pub chose_named_instance: f64,
     /// Median model time per tick over all episodes, ms.
     pub median_vision_ms: f64,
+    /// Median over the failed episodes of how far from done each ended, mm (0 if none failed).
+    pub median_shortfall_failed_mm: f64,
     /// Each episode.
     pub outcomes: Vec<EpisodeOutcome>,
 }
@@ -141,8 +143,6 @@ pub fn run(opts: &RolloutOptions, progress: &mut dyn Write) -> Result<RolloutRep
 fn summarise(opts: &RolloutOptions, order: Order, outcomes: Vec<EpisodeOutcome>) -> RolloutReport {
     let n = outcomes.len() as f64;
     let wins: Vec<&EpisodeOutcome> = outcomes.iter().filter(|o| o.success).collect();
-    let mut vision: Vec<f64> = outcomes.iter().map(|o| o.median_vision_ms).collect();
-    vision.sort_by(f64::total_cmp);
     RolloutReport {
         task: opts.task.name(),
         bundle: opts.bundle.display().to_string(),
@@ -159,8 +159,19 @@ fn summarise(opts: &RolloutOptions, order: Order, outcomes: Vec<EpisodeOutcome>)
         misses: outcomes.iter().map(|o| o.misses).sum(),
         outside_box: outcomes.iter().map(|o| o.outside_box).sum(),
         chose_named_instance: outcomes.iter().filter(|o| o.engaged == o.target).count() as f64 / n,
-        median_vision_ms: vision[vision.len() / 2],
+        median_vision_ms: median(outcomes.iter().map(|o| o.median_vision_ms)),
+        median_shortfall_failed_mm: median(outcomes.iter().filter(|o| !o.success).map(|o| o.shortfall_mm as f64)),
         outcomes,
+    }
+}
+
+fn median(values: impl Iterator<Item = f64>) -> f64 {
+    let mut v: Vec<f64> = values.collect();
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        0.0
+    } else {
+        v[v.len() / 2]
     }
 }
 

@@ -200,6 +200,23 @@ impl Task {
         }
     }
 
+    /// How far the episode ended from done, mm (0 once done): reach, the tip's distance
+    /// beyond the tolerance; push, the distance still to push; pick-and-place, how far the
+    /// target still lies from the table edge (0 there, released or not). Tells a near miss
+    /// from a wrong move when a rollout fails.
+    pub fn shortfall_mm(self, world: &World, start: &[Object], target: usize) -> f32 {
+        let (o, s) = (world.objects[target], start[target]);
+        match self {
+            Task::Reach => {
+                let [x, y, z] = world.tip;
+                let d = ((x - o.x).powi(2) + (y - o.y).powi(2) + (z - super::OBJECT_HEIGHT_MM).powi(2)).sqrt();
+                (d - REACH_TOLERANCE_MM).max(0.0)
+            }
+            Task::Push => (PUSH_DISTANCE_MM - (o.x - s.x).hypot(o.y - s.y)).max(0.0),
+            Task::PickPlace => (o.y - PLACE_Y_MM).max(0.0),
+        }
+    }
+
     /// Which instance the arm went for: the object the episode moved most (push,
     /// pick-and-place), or the instance nearest the tip (reach). Used to check preference.
     pub fn engaged(self, world: &World, start: &[Object]) -> usize {
