@@ -249,7 +249,8 @@ enum EvalCommand {
         /// becomes the instance this order names. Default: the bundle's.
         #[arg(long, value_parser = parse_order)]
         order: Option<Order>,
-        /// Write every tick of each failed episode as DIR/TASK-seed-S/tick-NNN.png (frame, g, ĝ).
+        /// Write every tick of each failed episode as DIR/TASK-seed-S/tick-NNN.png (frame, g, ĝ),
+        /// with DIR/TASK-seed-S/ticks.csv: each tick's state, f and command.
         #[arg(long, value_name = "DIR")]
         record_frames: Option<PathBuf>,
         /// Print one JSON object.

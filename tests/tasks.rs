@@ -198,3 +198,40 @@ fn a_rollout_refuses_a_bundle_that_cannot_drive_the_arm() {
         .unwrap_err();
     assert!(e.to_string().starts_with("--order"), "{e}");
 }
+
+#[test]
+fn a_failed_rollout_leaves_its_frames_and_a_tick_log_that_replays_the_arm() {
+    // The parity bundle's policy is untrained: it drives the arm into the box's edge and fails.
+    let dir = tempfile::tempdir().unwrap();
+    let opts = RolloutOptions {
+        record_frames: Some(dir.path().to_path_buf()),
+        ..rollout_opts(Task::Reach, "parity-score", 1, None)
+    };
+    let report = rollout::run(&opts, &mut Vec::new()).unwrap();
+    let out = &report.outcomes[0];
+    assert!(!out.success && out.ticks == Task::Reach.max_ticks(), "{out:?}");
+    let film = dir.path().join("reach-seed-1000");
+    let csv = std::fs::read_to_string(film.join("ticks.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len() as u64, out.ticks);
+    assert!(film.join(format!("tick-{:03}.png", out.ticks - 1)).exists());
+    // Replay: each state is the one before plus its command, held inside the task's box (cm).
+    let limits = Task::Reach.limits([10.0; 3]);
+    let parse = |r: &Vec<&str>| -> ([f32; 3], [f32; 3]) {
+        let s: Vec<f32> = r[1].split(' ').map(|v| v.parse().unwrap()).collect();
+        let a: Vec<f32> = r[4..7].iter().map(|v| v.parse().unwrap()).collect();
+        ([s[0], s[1], s[2]], [a[0], a[1], a[2]])
+    };
+    let step = |(s, a): ([f32; 3], [f32; 3])| -> [f32; 3] {
+        std::array::from_fn(|k| (s[k] + a[k]).clamp(limits.min[k] / 10.0, limits.max[k] / 10.0))
+    };
+    for w in rows.windows(2) {
+        assert_eq!(step(parse(&w[0])), parse(&w[1]).0, "{:?} -> {:?}", w[0], w[1]);
+    }
+    // The shortfall is the last position's distance to the target's top (15 mm) beyond 2 cm.
+    let (objects, target) = episode::setup(&EpisodeSpec::new(Task::Reach, 1000, (96, 96), GRID));
+    let tip = step(parse(rows.last().unwrap())).map(|v| v * 10.0);
+    let o = objects[target];
+    let d = ((tip[0] - o.x).powi(2) + (tip[1] - o.y).powi(2) + (tip[2] - 15.0).powi(2)).sqrt();
+    assert!((out.shortfall_mm - (d - 20.0)).abs() < 0.5, "{} vs {}", out.shortfall_mm, d - 20.0);
+}

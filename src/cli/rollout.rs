@@ -17,6 +17,7 @@ use crate::engine::{Engine, StepError};
 use crate::localize::{Kernel, Order};
 use crate::pipeline::{Brain, Decision, EngineBrain};
 use crate::policy::Sampling;
+use crate::robot::Gripper;
 use crate::sim::task::Task;
 
 /// Options of `mial eval rollout`.
@@ -32,7 +33,8 @@ pub struct RolloutOptions {
     pub seed: u64,
     /// Preference order at deploy time (default: the bundle's).
     pub order: Option<Order>,
-    /// Save the frames of failed episodes here, with the heatmap beside each.
+    /// Save the frames of failed episodes here, with the heatmap beside each, and a
+    /// `ticks.csv` of each tick's state, f and command.
     pub record_frames: Option<PathBuf>,
 }
 
@@ -72,6 +74,9 @@ pub struct RolloutReport {
 /// One tick's picture for `--record-frames`.
 struct Snapshot {
     rgb: Vec<u8>,
+    state: Vec<f32>,
+    steps: [i32; 3],
+    gripper: Gripper,
     f: [f32; 2],
     g: Vec<f32>,
     heat: Vec<f32>,
@@ -89,7 +94,15 @@ impl Brain for Filmed {
         let engine = self.inner.engine_mut();
         let heat = engine.localizer().map_or_else(Vec::new, |l| l.heat().to_vec());
         let g = engine.feature_map().to_vec();
-        self.film.lock().expect("film lock").push(Snapshot { rgb: frame.rgb.clone(), f: d.f, g, heat });
+        self.film.lock().expect("film lock").push(Snapshot {
+            rgb: frame.rgb.clone(),
+            state: state.to_vec(),
+            steps: d.steps,
+            gripper: d.gripper,
+            f: d.f,
+            g,
+            heat,
+        });
         Ok(d)
     }
 }
@@ -177,6 +190,16 @@ fn median(values: impl Iterator<Item = f64>) -> f64 {
 
 fn write_film(dir: &Path, shots: &[Snapshot], (w, h): (usize, usize), grid: (usize, usize)) -> Result<(), CliError> {
     std::fs::create_dir_all(dir)?;
+    // What the model saw and did at each tick, beside the pictures: the state it was given
+    // (the bundle's layout and units), where it put f, and the command it chose.
+    let mut csv = String::from("tick,state,f_x,f_y,dx,dy,dz,gripper\n");
+    for (t, s) in shots.iter().enumerate() {
+        let state: Vec<String> = s.state.iter().map(|v| format!("{v}")).collect();
+        let [dx, dy, dz] = s.steps;
+        let grip = if s.gripper == Gripper::Closed { "closed" } else { "open" };
+        csv += &format!("{t},{},{:.4},{:.4},{dx},{dy},{dz},{grip}\n", state.join(" "), s.f[0], s.f[1]);
+    }
+    std::fs::write(dir.join("ticks.csv"), csv)?;
     for (t, s) in shots.iter().enumerate() {
         let path = dir.join(format!("tick-{t:03}.png"));
         // Regression bundles have no map to show: their panels stay black.
