@@ -169,6 +169,10 @@ enum Command {
         /// Camera size WxH (multiples of 4: the Fig. 2 trunk quarters it).
         #[arg(long, default_value = "96x96", value_parser = parse_size)]
         size: (usize, usize),
+        /// Probability per tick of sending the arm a random dx, dy instead of the expert's, while
+        /// recording the expert's (DART): the demonstrations then show recoveries. 0 to 1.
+        #[arg(long, default_value_t = 0.0, value_parser = parse_probability)]
+        noise: f64,
     },
     /// Render synthetic data sets (mial owns all synthetic data; the trainer reads what it writes).
     #[command(subcommand)]
@@ -291,6 +295,13 @@ fn parse_size(s: &str) -> Result<(usize, usize), String> {
     }
 }
 
+fn parse_probability(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(p) if (0.0..=1.0).contains(&p) => Ok(p),
+        _ => Err(format!("`{s}`: expected a probability from 0 to 1, e.g. 0.2")),
+    }
+}
+
 fn parse_order(s: &str) -> Result<Order, String> {
     Order::from_name(s).ok_or_else(|| format!("expected one of {}", Order::NAMES.join(", ")))
 }
@@ -337,12 +348,12 @@ fn run(args: Args) -> Result<(), CliError> {
             writeln!(out, "wrote {n} {} scenes to {}", split.name(), dir.display())?;
             Ok(())
         }
-        Command::Record { task, episodes, seed, out: dir, teleop, size } => {
+        Command::Record { task, episodes, seed, out: dir, teleop, size, noise } => {
             let quit = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
             for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
                 signal_hook::flag::register(sig, quit.clone())?;
             }
-            let opts = cli::record::RecordOptions { task, episodes, seed, out: dir, teleop, camera: size };
+            let opts = cli::record::RecordOptions { task, episodes, seed, out: dir, teleop, camera: size, noise };
             let report = cli::record::run(&opts, &mut std::io::stderr(), &quit)?;
             writeln!(
                 out,

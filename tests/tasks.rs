@@ -125,6 +125,7 @@ fn recording_writes_episodes_at_the_control_rate_in_the_data_contract() {
         out: dir.path().to_path_buf(),
         teleop: false,
         camera: (64, 48),
+        noise: 0.0,
     };
     let report = record::run(&opts, &mut Vec::new(), &Arc::new(AtomicBool::new(false))).unwrap();
     assert_eq!(report.episodes, 2);
@@ -234,4 +235,65 @@ fn a_failed_rollout_leaves_its_frames_and_a_tick_log_that_replays_the_arm() {
     let o = objects[target];
     let d = ((tip[0] - o.x).powi(2) + (tip[1] - o.y).powi(2) + (tip[2] - 15.0).powi(2)).sqrt();
     assert!((out.shortfall_mm - (d - 20.0)).abs() < 0.5, "{} vs {}", out.shortfall_mm, d - 20.0);
+}
+
+#[test]
+fn noisy_demonstrations_send_perturbed_steps_and_label_what_the_expert_wanted() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = RecordOptions {
+        task: Task::Reach,
+        episodes: 3,
+        seed: 20,
+        out: dir.path().to_path_buf(),
+        teleop: false,
+        camera: (96, 96),
+        noise: 0.3,
+    };
+    let report = record::run(&opts, &mut Vec::new(), &Arc::new(AtomicBool::new(false))).unwrap();
+    assert_eq!(report.episodes, 3, "the expert recovers from the noise");
+    let meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["noise"], 0.3);
+    let view = |k: &str| meta["view_mm"][k].as_f64().unwrap() as f32;
+    let (mut perturbed, mut ticks, mut climbs) = (0, 0, 0);
+    for ep in 0..3 {
+        let ep = dir.path().join(format!("ep-{ep:03}"));
+        let read = |f: &str| npyz::NpyFile::new(std::fs::File::open(ep.join(f)).unwrap()).unwrap();
+        let states: Vec<f32> = read("states.npy").into_vec().unwrap();
+        let labels: Vec<i64> = read("actions.npy").into_vec().unwrap();
+        let sent: Vec<i64> = read("executed.npy").into_vec().unwrap();
+        let targets: Vec<f32> = read("targets.npy").into_vec().unwrap();
+        let t = states.len() / 4;
+        for i in 0..t {
+            let (s, a, e) = (&states[4 * i..4 * i + 4], &labels[4 * i..4 * i + 4], &sent[4 * i..4 * i + 4]);
+            ticks += 1;
+            perturbed += usize::from(a[..2] != e[..2]);
+            assert_eq!((a[2], a[3]), (e[2], e[3]), "only dx, dy are perturbed");
+            // The label is the reach expert's rule, from the target's table position (unit
+            // image coordinates -> mm through the view) and the tip: toward it, 5 mm dead band;
+            // but a tip the noise caught below travel height (60 mm) off the goal climbs first.
+            let (u, v) = (targets[2 * i], targets[2 * i + 1]);
+            let goal = [
+                view("x_far") + v * (view("x_near") - view("x_far")),
+                view("y_left") + u * (view("y_right") - view("y_left")),
+            ];
+            let toward = |k: usize| {
+                let d = goal[k] - s[k] * 10.0;
+                (d > 5.0) as i64 - (d < -5.0) as i64
+            };
+            let off = toward(0) != 0 || toward(1) != 0;
+            let want = if off && s[2] * 10.0 < 55.0 { [0, 0, 1] } else { [toward(0), toward(1), a[2]] };
+            assert_eq!(&a[..3], &want, "tick {i}: goal {goal:?}, tip {s:?}");
+            climbs += usize::from(want == [0, 0, 1]);
+            // What was sent is what moved the arm.
+            if i + 1 < t {
+                for k in 0..3 {
+                    assert!((states[4 * (i + 1) + k] - s[k] - e[k] as f32).abs() < 1e-3, "tick {i} axis {k}");
+                }
+            }
+        }
+    }
+    // 30 % of ticks draw a random (dx, dy), 8 in 9 of which differ from the expert's.
+    assert!(perturbed * 10 > ticks, "{perturbed} of {ticks} ticks perturbed");
+    assert!(climbs > 0, "no tick shows a recovery");
 }

@@ -7,12 +7,19 @@
 //! DIR/ep-000/images.npy         uint8 [T, H, W, 3]  what the camera saw at each tick
 //! DIR/ep-000/states.npy         f32   [T, 4]        x, y, z (cm), gripper (0 open, 1 closed)
 //! DIR/ep-000/actions.npy        i64   [T, 4]        dx, dy, dz in {-1, 0, 1}, gripper in {0, 1}
+//! DIR/ep-000/executed.npy       i64   [T, 4]        what the arm was sent (differs only under --noise)
 //! DIR/ep-000/timestamps.npy     f64   [T]           seconds since the episode's first frame
 //! DIR/ep-000/targets.npy        f32   [T, 2]        the target's centre, unit image coordinates
 //! ```
 //!
 //! `targets.npy` is privileged (the simulator's truth, what the expert acted on); a deployed
 //! model never sees it. The trainer may use it as an auxiliary loss on f.
+//!
+//! `--noise P` (scripted expert only) perturbs the demonstrator, as DART does (Laskey et al.,
+//! 2017): at each tick, with probability P, the arm is sent a random dx and dy instead of the
+//! expert's, while `actions.npy` keeps what the expert wanted there. The demonstrations then
+//! show how to recover from the small errors a learnt policy makes, as a person's do; a
+//! perfect script only ever shows the one ideal path.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -46,6 +53,8 @@ pub struct RecordOptions {
     pub teleop: bool,
     /// Camera size (width, height); the feature grid is a quarter of it (the Fig. 2 trunk).
     pub camera: (usize, usize),
+    /// Probability per tick of sending a random dx, dy instead of the expert's (0: never).
+    pub noise: f64,
 }
 
 /// One tick as the model stage saw it.
@@ -54,6 +63,7 @@ struct Sample {
     rgb: Vec<u8>,
     state: [f32; 4],
     action: [i64; 4],
+    executed: [i64; 4],
     seconds: f64,
     target: [f32; 2],
 }
@@ -64,11 +74,20 @@ struct Recorder {
     log: Arc<Mutex<Vec<Sample>>>,
     world: SharedWorld,
     target: usize,
+    noise: f64,
+    rng: fastrand::Rng,
 }
 
 impl Brain for Recorder {
     fn decide(&mut self, frame: &Frame, state: &[f32]) -> Result<Decision, StepError> {
         let d = self.inner.decide(frame, state)?;
+        let mut sent = d;
+        if self.noise > 0.0 && self.rng.f64() < self.noise {
+            sent.steps[0] = self.rng.i32(-1..=1);
+            sent.steps[1] = self.rng.i32(-1..=1);
+        }
+        let as_row =
+            |d: &Decision| [d.steps[0] as i64, d.steps[1] as i64, d.steps[2] as i64, d.gripper.as_state() as i64];
         let o = self.world.lock().expect("world lock").objects[self.target];
         let (u, v) = TASK_VIEW.to_pixel(o.x, o.y, 1, 1);
         let mut log = self.log.lock().expect("log lock");
@@ -77,11 +96,12 @@ impl Brain for Recorder {
         log.push(Sample {
             rgb: frame.rgb.clone(),
             state: s,
-            action: [d.steps[0] as i64, d.steps[1] as i64, d.steps[2] as i64, d.gripper.as_state() as i64],
+            action: as_row(&d),
+            executed: as_row(&sent),
             seconds: frame.captured_at.as_secs_f64(),
             target: [u, v],
         });
-        Ok(d)
+        Ok(sent)
     }
 }
 
@@ -138,11 +158,14 @@ pub fn run(opts: &RecordOptions, out: &mut impl Write, quit: &Arc<AtomicBool>) -
             )
         };
         let log_in = log.clone();
+        let (noise, rng) = (if opts.teleop { 0.0 } else { opts.noise }, fastrand::Rng::with_seed(spec.seed ^ 0xda27));
         let outcome = episode::run(
             &profile,
             &spec,
             clock,
-            |world, target| Box::new(Recorder { inner: brain(world.clone(), target), log: log_in, world, target }),
+            |world, target| {
+                Box::new(Recorder { inner: brain(world.clone(), target), log: log_in, world, target, noise, rng })
+            },
             &end,
         )?;
         let samples = std::mem::take(&mut *log.lock().expect("log lock"));
@@ -178,6 +201,7 @@ fn write_episode(dir: &Path, samples: &[Sample], (w, h): (usize, usize)) -> std:
     npy(&dir.join("images.npy"), &[t, h as u64, w as u64, 3], samples.iter().flat_map(|s| s.rgb.iter().copied()))?;
     npy(&dir.join("states.npy"), &[t, 4], samples.iter().flat_map(|s| s.state))?;
     npy(&dir.join("actions.npy"), &[t, 4], samples.iter().flat_map(|s| s.action))?;
+    npy(&dir.join("executed.npy"), &[t, 4], samples.iter().flat_map(|s| s.executed))?;
     npy(&dir.join("targets.npy"), &[t, 2], samples.iter().flat_map(|s| s.target))?;
     let t0 = samples.first().map_or(0.0, |s| s.seconds);
     npy(&dir.join("timestamps.npy"), &[t], samples.iter().map(|s| s.seconds - t0))
@@ -194,6 +218,7 @@ fn write_meta(
         "kind": "demonstrations",
         "task": opts.task.name(),
         "source": if opts.teleop { "teleop" } else { "expert" },
+        "noise": if opts.teleop { 0.0 } else { opts.noise },
         "first_seed": opts.seed,
         "camera": { "width": opts.camera.0, "height": opts.camera.1 },
         "grid": { "height": grid.0, "width": grid.1 },
