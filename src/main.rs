@@ -170,7 +170,8 @@ enum Command {
         #[arg(long, default_value = "96x96", value_parser = parse_size)]
         size: (usize, usize),
         /// Probability per tick of sending the arm a random dx, dy instead of the expert's, while
-        /// recording the expert's (DART): the demonstrations then show recoveries. 0 to 1.
+        /// recording the expert's (DART): the demonstrations then show recoveries. Applies while
+        /// the tip is clear of the objects (25 mm up). 0 to 1.
         #[arg(long, default_value_t = 0.0, value_parser = parse_probability)]
         noise: f64,
     },

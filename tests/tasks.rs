@@ -60,6 +60,24 @@ fn a_low_tip_pushes_what_it_runs_into_and_a_high_one_passes_over() {
         w.move_by([0.0, -10.0, 0.0]);
     }
     assert_eq!(w.objects[0].y, 30.0, "the tip passed above");
+    // Off centre by 6 mm: the normal is asin(6/18) = 19.5° off the motion, inside the
+    // friction cone (atan 0.5 = 26.6°), so the object goes straight ahead, 6 mm to the side.
+    let mut w = World::new([200.0, 60.0, 10.0], vec![apple(206.0, 30.0)]);
+    for _ in 0..10 {
+        w.move_by([0.0, -10.0, 0.0]);
+    }
+    let o = w.objects[0];
+    assert!((o.x - 206.0).abs() < 1e-3, "kept its offset: {o:?}");
+    let ahead = -(18.0f32 * 18.0 - 36.0).sqrt();
+    assert!((o.y - (-40.0 + ahead)).abs() < 1e-2, "at contact distance ahead of the tip: {o:?}");
+    // Off by 10 mm (33.7°): the contact slips and the object is thrown off sideways, out of
+    // the tip's path.
+    let mut w = World::new([200.0, 60.0, 10.0], vec![apple(210.0, 30.0)]);
+    for _ in 0..10 {
+        w.move_by([0.0, -10.0, 0.0]);
+    }
+    let o = w.objects[0];
+    assert!(o.x > 210.0 + 5.0 && o.y > -40.0, "slipped aside and left behind: {o:?}");
 }
 
 #[test]

@@ -16,8 +16,8 @@
 //! model never sees it. The trainer may use it as an auxiliary loss on f.
 //!
 //! `--noise P` (scripted expert only) perturbs the demonstrator, as DART does (Laskey et al.,
-//! 2017): at each tick, with probability P, the arm is sent a random dx and dy instead of the
-//! expert's, while `actions.npy` keeps what the expert wanted there. The demonstrations then
+//! 2017): at each tick, with probability P, while the tip is clear of the objects (25 mm up),
+//! the arm is sent a random dx and dy instead of the expert's, while `actions.npy` keeps what the expert wanted there. The demonstrations then
 //! show how to recover from the small errors a learnt policy makes, as a person's do; a
 //! perfect script only ever shows the one ideal path.
 
@@ -35,7 +35,7 @@ use crate::config::Profile;
 use crate::engine::StepError;
 use crate::pipeline::{Brain, Decision};
 use crate::sim::task::{Task, TASK_VIEW};
-use crate::sim::SharedWorld;
+use crate::sim::{SharedWorld, OBJECT_HEIGHT_MM};
 use crate::synth::write::npy;
 
 /// Options of `mial record`.
@@ -82,7 +82,10 @@ impl Brain for Recorder {
     fn decide(&mut self, frame: &Frame, state: &[f32]) -> Result<Decision, StepError> {
         let d = self.inner.decide(frame, state)?;
         let mut sent = d;
-        if self.noise > 0.0 && self.rng.f64() < self.noise {
+        // Only while the tip is clear of every object: a 10 mm kick in contact is as wide as a
+        // push's friction cone and would end the demonstration rather than show a recovery.
+        let clear = self.world.lock().expect("world lock").tip[2] >= OBJECT_HEIGHT_MM + 10.0;
+        if self.noise > 0.0 && clear && self.rng.f64() < self.noise {
             sent.steps[0] = self.rng.i32(-1..=1);
             sent.steps[1] = self.rng.i32(-1..=1);
         }

@@ -96,6 +96,9 @@ pub const PICK_HEIGHT_MM: f32 = 20.0;
 pub const OBJECT_HEIGHT_MM: f32 = 15.0;
 /// Horizontal distance of tip and object centre at contact (object radius + tip radius).
 pub const CONTACT_MM: f32 = 18.0;
+/// Friction coefficient of the tip on an object: the contact sticks while the normal is
+/// within atan(0.5) = 26.6° of the motion, i.e. a push at most 8 mm off the object's centre.
+pub const PUSH_FRICTION: f32 = 0.5;
 
 impl World {
     /// A world with the tip at `tip` and these objects.
@@ -121,22 +124,38 @@ impl World {
         }
     }
 
-    /// A low tip shoves every object it overlaps out to contact distance, away from the tip
-    /// (straight ahead when it hits dead centre); objects do not push each other.
+    /// A low tip shoves every object it overlaps back out to contact distance. Inside the
+    /// friction cone (the contact normal within [`PUSH_FRICTION`]'s angle of the motion) the
+    /// contact sticks and the object slides straight ahead of the tip, keeping its offset;
+    /// outside it the contact slips and the object is thrown off along the normal, as a
+    /// frictionless one always would be (which made any push that started more than a few
+    /// mm off centre spiral away: each 10 mm step doubled the offset). Objects do not push
+    /// each other.
     fn push_objects(&mut self, delta: [f32; 3]) {
         let [tx, ty, _] = self.tip;
+        let m = delta[0].hypot(delta[1]);
+        let (mx, my) = if m > 1e-6 { (delta[0] / m, delta[1] / m) } else { (0.0, 0.0) };
         for o in self.objects.iter_mut().filter(|o| !o.held) {
-            let (dx, dy) = (o.x - tx, o.y - ty);
-            let d = dx.hypot(dy);
+            let (rx, ry) = (o.x - tx, o.y - ty);
+            let d = rx.hypot(ry);
             if d >= CONTACT_MM {
                 continue;
             }
-            let (ux, uy) = if d > 1e-3 {
-                (dx / d, dy / d)
-            } else {
-                let m = delta[0].hypot(delta[1]).max(1e-6);
-                (delta[0] / m, delta[1] / m)
-            };
+            let (ux, uy) = if d > 1e-3 { (rx / d, ry / d) } else { (mx, my) };
+            if m > 1e-6 {
+                // Where along this step the tip first touched it, and the normal there (a
+                // step of 10 mm goes well inside an 18 mm contact: the normal at the end of
+                // the step is not the one the contact had).
+                let r_along = rx * mx + ry * my;
+                let back = -r_along + (r_along * r_along - d * d + CONTACT_MM * CONTACT_MM).sqrt();
+                let (nx, ny) = ((rx + back * mx) / CONTACT_MM, (ry + back * my) / CONTACT_MM);
+                if nx * mx + ny * my >= 1.0 / PUSH_FRICTION.hypot(1.0) {
+                    // Sticks: the object slides ahead by what the tip advanced past contact.
+                    (o.x, o.y) = (o.x + back * mx, o.y + back * my);
+                    continue;
+                }
+            }
+            // Slips (or the tip came straight down on it): out along the normal.
             (o.x, o.y) = (tx + ux * CONTACT_MM, ty + uy * CONTACT_MM);
         }
     }
