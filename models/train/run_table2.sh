@@ -2,7 +2,8 @@
 # Table II end to end: records the demonstrations with mial's scripted expert (15 reach,
 # 15 push, 10 pick-and-place, as in the paper), trains the proposed network and the FC
 # baseline on each, exports one bundle per (task, method) into models/, then evaluates
-# each bundle with 20 closed-loop rollouts on layouts the demonstrations never saw.
+# each bundle with 40 closed-loop rollouts on layouts the demonstrations never saw. The two
+# methods of a task train side by side (one thread each: two cores).
 #   models/train/run_table2.sh [--background] [FC_STEPS]
 # Run from the repository root with the trainer's venv as $PYTHON (or python3 on PATH).
 # --background detaches (nohup) and returns at once; follow models/train/table2.log.
@@ -26,26 +27,32 @@ for task in reach push pick-place; do
   ./target/release/mial record --task "$task" --episodes 20 --seed 1000 --out "$demos/$task-val" | tee -a "$log"
 done
 demos=$(realpath "$demos")
-# The recipe of the committed bundles (README, "Table II"): auxiliary f loss for both methods;
-# for the score map a frozen localizer (g weight 40, score weight -20); then, for both, the
-# policy fitted alone on the frozen network's f (--policy-steps).
-score="--sharpness 40 --score-init -20 --freeze-score --lr-loc 0 --aux-f 10"
+# The recipe of the committed bundles (README, "Table II"): auxiliary f loss and images shifted
+# by whole feature cells for both methods; for the score map a frozen localizer (g weight 80,
+# score weight -120); then, for both, the policy fitted alone on the frozen network's f
+# (--policy-steps), seeing each frame with the table moved by up to 40 mm (--policy-shift).
+score="--sharpness 80 --score-init -120 --freeze-score --lr-loc 0 --aux-f 10"
 declare -A extra=([reach]="--steps 1000 --lr 5e-4" [push]="--steps 600 --lr 3e-4 --seed 1"
                   [pick-place]="--steps 1000 --lr 5e-4")
 for task in reach push pick-place; do
   for method in score fc; do
     if [ "$method" = score ]; then flags="$score ${extra[$task]}"; else flags="--steps ${steps:-1500} --aux-f 10"; fi
-    flags="$flags --policy-steps 5000 --val $demos/$task-val"
+    flags="$flags --shift-cells 2 --shift-prob 0.5 --policy-steps 5000 --policy-shift 40 --val $demos/$task-val"
     # shellcheck disable=SC2086
     (cd models/train && "$py" -m mial_train.train_imitation --method "$method" --data "$demos/$task" \
         --batch 16 --threads 1 $flags --out "../il-$task-$method") 2>&1 \
-      | grep --line-buffered -v -i warning | tee -a "$log"
+      | grep --line-buffered -v -i warning | tee -a "$log" &
   done
+  wait
 done
+: > models/train/table2-eval.jsonl
 for task in reach push pick-place; do
   for method in score fc; do
-    ./target/release/mial eval rollout --task "$task" --bundle "models/il-$task-$method" --episodes 20 \
-        --seed 1000 --json | tee -a models/train/table2-eval.jsonl
+    ./target/release/mial eval rollout --task "$task" --bundle "models/il-$task-$method" --episodes 40 \
+        --seed 1000 --json > "models/train/table2-eval-$task-$method.json" &
   done
+  wait
+  cat models/train/table2-eval-"$task"-{score,fc}.json >> models/train/table2-eval.jsonl
+  rm models/train/table2-eval-"$task"-{score,fc}.json
 done
 echo "Table II done" | tee -a "$log"

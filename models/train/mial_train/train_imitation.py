@@ -87,6 +87,29 @@ def load(data: Path):
     return x, c, cls, tgt, raw, np.concatenate(states), meta, len(eps)
 
 
+def shift_by_cells(x, tgt, cells: int, cell_px: int, gen, prob: float = 1.0):
+    """Translate each image of x, with probability `prob`, by a random whole number of
+    feature-map cells (up to `cells` each way, zero included), filling with its corner colour, and move its target with it. Whole cells keep
+    every object's cell, hence the preference order and the label, exactly; an image whose
+    target would come within one cell of the border stays unshifted. Returns the images, the
+    targets and which samples moved (the action loss skips those: the arm did not move)."""
+    n, _, h, w = x.shape
+    k = torch.randint(-cells, cells + 1, (n, 2), generator=gen) * cell_px  # (dx, dy) pixels
+    if prob < 1.0:  # (no draw at 1: runs made before --shift-prob replay exactly)
+        k[torch.rand(n, generator=gen) >= prob] = 0
+    moved_t = tgt + k.float() / torch.tensor([w, h], dtype=torch.float32)
+    inside = ((moved_t > cell_px / torch.tensor([w, h])) & (moved_t < 1 - cell_px / torch.tensor([w, h]))).all(1)
+    k[~inside] = 0
+    out = x.clone()
+    for i in torch.nonzero((k != 0).any(1)).flatten().tolist():
+        dx, dy = int(k[i, 0]), int(k[i, 1])
+        out[i] = x[i, :, :1, :1]
+        out[i, :, max(dy, 0):h + min(dy, 0), max(dx, 0):w + min(dx, 0)] = \
+            x[i, :, max(-dy, 0):h + min(-dy, 0), max(-dx, 0):w + min(-dx, 0)]
+    moved = (k != 0).any(1)
+    return out, torch.where(moved[:, None], moved_t, tgt), moved
+
+
 def one_hot_prev(cls: torch.Tensor) -> torch.Tensor:
     prev = torch.zeros(len(cls), sum(HEAD_SIZES))
     for h, off in enumerate(OFFSETS):
@@ -113,11 +136,33 @@ def head_accuracy(policy, fs, c, cls, prev) -> list[float]:
             for i, (off, n) in enumerate(zip(OFFSETS, HEAD_SIZES))]
 
 
-def fit_policy(policy, fs, c, cls, prev, steps: int, lr: float, tag: str) -> None:
+def shift_scene(fs, c, view: dict, shift_mm: float, gen):
+    """The same demonstration with the whole table moved by a random (dx, dy) up to `shift_mm`:
+    f moves through the camera's calibration (meta.json's view_mm), the tip's x, y (cm) move
+    with it, and the expert's action stays right, since every decision it makes before the
+    grasp is relative to the target. A held object's drop line is not (it is the table's
+    edge), so frames with the gripper closed move in x only."""
+    n = len(fs)
+    d = (torch.rand(n, 2, generator=gen) * 2 - 1) * shift_mm
+    d[:, 1] *= (c[:, 3] < 0.5).float()
+    du = d[:, 1] / (view["y_right"] - view["y_left"])
+    dv = d[:, 0] / (view["x_near"] - view["x_far"])
+    f2 = fs + torch.stack([du, dv], dim=1)
+    c2 = c.clone()
+    c2[:, :2] += d / 10.0
+    return f2, c2
+
+
+def fit_policy(policy, fs, c, cls, prev, steps: int, lr: float, tag: str,
+               view: dict | None = None, shift_mm: float = 0.0, seed: int = 0) -> None:
     opt = torch.optim.Adam(policy.parameters(), lr=lr)
+    gen = torch.Generator().manual_seed(seed)
     policy.train()
     for step in range(1, steps + 1):
-        logits = policy(fs, c, prev)
+        if shift_mm > 0:
+            logits = policy(*shift_scene(fs, c, view, shift_mm, gen), prev)
+        else:
+            logits = policy(fs, c, prev)
         loss = heads_loss(logits, cls)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -143,10 +188,17 @@ def main(argv=None) -> int:
                     help="scale the trunk's last 1x1 conv at init so g starts with contrast")
     ap.add_argument("--aux-f", type=float, default=0.0,
                     help="weight of an auxiliary squared error on f against the recorded target (0: off)")
+    ap.add_argument("--shift-cells", type=int, default=0,
+                    help="augment: translate images by up to this many feature cells (f loss only; 0: off)")
+    ap.add_argument("--shift-prob", type=float, default=1.0,
+                    help="fraction of a batch --shift-cells draws a shift for (the rest trains the actions too)")
     ap.add_argument("--clip", type=float, default=1.0, help="gradient-norm clip (0: off)")
     ap.add_argument("--policy-steps", type=int, default=0,
                     help="full-batch steps fitting the policy alone on the frozen network's f (0: off)")
     ap.add_argument("--lr-policy", type=float, default=3e-3, help="Adam lr of the --policy-steps stage")
+    ap.add_argument("--policy-shift", type=float, default=0.0, metavar="MM",
+                    help="--policy-steps sees each frame with the table moved by up to MM (needs the "
+                         "camera's calibration, meta.json view_mm; 0: off)")
     ap.add_argument("--val", type=Path, help="held-out `mial record` directory to report on (never trained on)")
     add_run_args(ap)
     a = ap.parse_args(argv)
@@ -182,16 +234,21 @@ def main(argv=None) -> int:
     # saturated tanh): keep the weights of the best 100-step window of the training loss.
     keep = BestWindow(modules)
     print(f"[{a.method} {meta['task']}] {n_eps} episodes, {len(x)} frames {w}x{h}", flush=True)
+    held_out = load(a.val) if a.val is not None else None
     for step in range(1, a.steps + 1):
         idx = torch.randint(0, len(x), (min(a.batch, len(x)),), generator=gen)
+        xb, tb, moved = x[idx], tgt[idx], torch.zeros(len(idx), dtype=torch.bool)
+        if a.shift_cells > 0:
+            xb, tb, moved = shift_by_cells(xb, tb, a.shift_cells, 4, gen, a.shift_prob)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=a.bf16):
-            g = trunk(x[idx])
+            g = trunk(xb)
         # The localizer in f32: score differences of neighbouring cells (1/(H*W)) vanish in bf16.
         f = loc(g.float()) if loc is not None else reg(g.float())
-        logits = policy(f.float(), c[idx], prev[idx])
-        loss = heads_loss(logits, cls[idx])
+        keep_a = ~moved
+        logits = policy(f.float()[keep_a], c[idx][keep_a], prev[idx][keep_a])
+        loss = heads_loss(logits, cls[idx][keep_a]) if keep_a.any() else f.sum() * 0
         if a.aux_f > 0:
-            loss = loss + a.aux_f * ((f.float() - tgt[idx]) ** 2).sum(dim=1).mean()
+            loss = loss + a.aux_f * ((f.float() - tb) ** 2).sum(dim=1).mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if a.clip > 0:
@@ -200,10 +257,15 @@ def main(argv=None) -> int:
         keep.add(step, loss.item())
         if step % 100 == 0 or step == a.steps:
             # g pinned at -1 everywhere is the collapse to a constant f: worth seeing early.
-            f_err = float(((f.detach().float() - tgt[idx]) ** 2).sum(dim=1).sqrt().mean())
+            f_err = float(((f.detach().float() - tb) ** 2).sum(dim=1).sqrt().mean())
             print(f"[{a.method} {meta['task']}] step {step}/{a.steps} loss {loss.item():.4f} "
                   f"g in [{float(g.detach().min()):.2f}, {float(g.detach().max()):.2f}] |f - target| {f_err:.3f} "
                   f"{time.time() - t0:.0f}s", flush=True)
+        if held_out is not None and (step % 500 == 0 or step == a.steps):
+            trunk.eval()
+            err = (locate(Vision(trunk, reg), loc, held_out[0]) - held_out[3]).norm(dim=1).mean()
+            trunk.train()
+            print(f"[{a.method} {meta['task']}] step {step} held-out |f - target| {float(err):.3f}", flush=True)
     if keep.restore():
         print(f"[{a.method} {meta['task']}] kept the weights of steps {keep.step - 99}-{keep.step} "
               f"(mean loss {keep.best:.4f})")
@@ -212,13 +274,14 @@ def main(argv=None) -> int:
     tag = f"[{a.method} {meta['task']}]"
     fs = locate(vision, loc, x)
     if a.policy_steps > 0:
-        fit_policy(policy, fs, c, cls, prev, a.policy_steps, a.lr_policy, tag)
+        fit_policy(policy, fs, c, cls, prev, a.policy_steps, a.lr_policy, tag,
+                   view=meta["view_mm"], shift_mm=a.policy_shift, seed=a.seed)
     # Teacher-forced per-head accuracy on the training frames: how well it imitates.
     fit = head_accuracy(policy, fs, c, cls, prev)
     print(f"{tag} teacher-forced train accuracy per head {[round(v, 3) for v in fit]}")
     val = None
     if a.val is not None:
-        vx, vc, vcls, vtgt, *_ = load(a.val)
+        vx, vc, vcls, vtgt, *_ = held_out
         vfs = locate(vision, loc, vx)
         val = {"frames": len(vx), "f_error": float((vfs - vtgt).norm(dim=1).mean()),
                "head_accuracy": head_accuracy(policy, vfs, vc, vcls, one_hot_prev(vcls))}
@@ -232,9 +295,9 @@ def main(argv=None) -> int:
         golden_states=[states[i] for i in pick], regression="fc" if reg is not None else None,
         source={"command": "python -m mial_train.train_imitation " + " ".join(argv or sys.argv[1:]),
                 "data_seed": meta["first_seed"], "task": meta["task"], "episodes": n_eps, "frames": len(x),
-                "method": a.method, "steps": a.steps, "aux_f": a.aux_f,
+                "method": a.method, "steps": a.steps, "aux_f": a.aux_f, "shift_cells": a.shift_cells,
                 "kept_step": keep.step or a.steps, "trained": True, "seconds": round(time.time() - t0),
-                "train_head_accuracy": fit, "policy_steps": a.policy_steps,
+                "train_head_accuracy": fit, "policy_steps": a.policy_steps, "policy_shift_mm": a.policy_shift,
                 **({f"val_{k}": v for k, v in val.items()} if val else {}), "torch": torch.__version__})
     print(f"wrote {a.out} in {time.time() - t0:.0f}s")
     return 0

@@ -106,6 +106,8 @@ def main(argv=None) -> int:
     ap.add_argument("--score-init", type=float, default=0.0,
                     help="initial score-map weight (learnt unless --score-weight freezes it)")
     ap.add_argument("--clip", type=float, default=0.0, help="gradient-norm clip (0: off)")
+    ap.add_argument("--cosine", action="store_true",
+                    help="decay every lr to 0 over the run on a half cosine (default: constant)")
     ap.add_argument("--keep-best", action="store_true",
                     help="export the weights of the 100-step window with the lowest mean training loss "
                          "(a run can collapse late: f pinned near the mean label, loss ~0.095)")
@@ -132,7 +134,13 @@ def main(argv=None) -> int:
     gen = torch.Generator().manual_seed(a.seed)
     t0 = time.time()
     keep = BestWindow([net]) if a.keep_best else None
+    base_lr = [grp["lr"] for grp in groups]
     for step in range(1, a.steps + 1):
+        if a.cosine:
+            # The late collapse (g saturated at -1) comes after the loss has levelled off; a
+            # shrinking step keeps the converged weights where they are.
+            for grp, lr in zip(opt.param_groups, base_lr):
+                grp["lr"] = lr * 0.5 * (1 + np.cos(np.pi * (step - 1) / a.steps))
         idx = torch.randint(0, len(x), (min(a.batch, len(x)),), generator=gen)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=a.bf16):
             f = net(x[idx])
@@ -168,6 +176,7 @@ def main(argv=None) -> int:
         regression=a.method if a.method in ("fc", "conv") else None,
         source={"command": "python -m mial_train.train_localization " + " ".join(argv or sys.argv[1:]),
                 "data_seed": meta["seed"], "n_train": a.n_train, "method": a.method, "steps": a.steps,
+                "cosine": a.cosine,
                 "sprite": meta["sprite"], "trained": True, "seconds": round(time.time() - t0),
                 "torch": torch.__version__, **extra})
     print(f"wrote {a.out} in {time.time() - t0:.0f}s")
