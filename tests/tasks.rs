@@ -135,20 +135,8 @@ fn the_expert_does_every_task_through_the_loop_and_the_serial_link() {
 
 #[test]
 fn recording_writes_episodes_at_the_control_rate_in_the_data_contract() {
-    let dir = tempfile::tempdir().unwrap();
-    let opts = RecordOptions {
-        task: Task::PickPlace,
-        episodes: 2,
-        seed: 7,
-        out: dir.path().to_path_buf(),
-        teleop: false,
-        camera: (64, 48),
-        noise: 0.0,
-    };
-    let report = record::run(&opts, &mut Vec::new(), &Arc::new(AtomicBool::new(false))).unwrap();
+    let (dir, report, meta) = record_expert(Task::PickPlace, 2, 7, (64, 48), 0.0);
     assert_eq!(report.episodes, 2);
-    let meta: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.path().join("meta.json")).unwrap()).unwrap();
     assert_eq!(meta["task"], "pick-place");
     assert_eq!(meta["grid"]["height"], 12);
     let ep = dir.path().join("ep-001");
@@ -204,6 +192,22 @@ fn teleop_keys_move_the_tip_the_way_it_moves_on_screen() {
     assert!(end.load(std::sync::atomic::Ordering::Acquire) && !quit.load(std::sync::atomic::Ordering::Acquire));
 }
 
+/// Records `episodes` expert demonstrations into a fresh directory; returns it, the report
+/// and the parsed meta.json.
+fn record_expert(
+    task: Task,
+    episodes: usize,
+    seed: u64,
+    camera: (usize, usize),
+    noise: f64,
+) -> (tempfile::TempDir, record::RecordReport, serde_json::Value) {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = RecordOptions { task, episodes, seed, out: dir.path().to_path_buf(), teleop: false, camera, noise };
+    let report = record::run(&opts, &mut Vec::new(), &Arc::new(AtomicBool::new(false))).unwrap();
+    let meta = serde_json::from_slice(&std::fs::read(dir.path().join("meta.json")).unwrap()).unwrap();
+    (dir, report, meta)
+}
+
 fn rollout_opts(task: Task, bundle: &str, episodes: usize, order: Option<Order>) -> RolloutOptions {
     RolloutOptions { task, bundle: crate::util::model(bundle), episodes, seed: 1000, order, record_frames: None }
 }
@@ -257,20 +261,8 @@ fn a_failed_rollout_leaves_its_frames_and_a_tick_log_that_replays_the_arm() {
 
 #[test]
 fn noisy_demonstrations_send_perturbed_steps_and_label_what_the_expert_wanted() {
-    let dir = tempfile::tempdir().unwrap();
-    let opts = RecordOptions {
-        task: Task::Reach,
-        episodes: 3,
-        seed: 20,
-        out: dir.path().to_path_buf(),
-        teleop: false,
-        camera: (96, 96),
-        noise: 0.3,
-    };
-    let report = record::run(&opts, &mut Vec::new(), &Arc::new(AtomicBool::new(false))).unwrap();
+    let (dir, report, meta) = record_expert(Task::Reach, 3, 20, (96, 96), 0.3);
     assert_eq!(report.episodes, 3, "the expert recovers from the noise");
-    let meta: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.path().join("meta.json")).unwrap()).unwrap();
     assert_eq!(meta["noise"], 0.3);
     let view = |k: &str| meta["view_mm"][k].as_f64().unwrap() as f32;
     let (mut perturbed, mut ticks, mut climbs) = (0, 0, 0);
