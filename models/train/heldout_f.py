@@ -1,0 +1,43 @@
+"""Where a bundle's f lands on recorded demonstrations, frame by frame: the Table II diagnosis.
+
+    python models/train/heldout_f.py models/il-reach-score DEMOS/reach-val
+
+Runs the bundle's own vision.onnx (and localize.onnx) with onnxruntime, outside mial, on every
+frame of a `mial record` directory and compares f with the target the simulator recorded
+(targets.npy). Prints the median and mean |f - target|, the fraction of frames beyond 0.05 and
+0.1 of the image (beyond 0.1: f is on another instance or between two), and, over the frames
+within 0.1, the constant offset (bias) and the spread (sd) that is left around it.
+"""
+import sys
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+
+
+def main(bundle: Path, demos: Path) -> None:
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 1
+    vision = ort.InferenceSession(str(bundle / "vision.onnx"), so)
+    loc = bundle / "localize.onnx"
+    localize = ort.InferenceSession(str(loc), so) if loc.exists() else None
+    err = []
+    for ep in sorted(p for p in demos.iterdir() if p.name.startswith("ep-")):
+        images = np.load(ep / "images.npy")
+        x = ((images.astype(np.float32) / 255 - 0.5) / 0.5).transpose(0, 3, 1, 2)
+        for t, target in enumerate(np.load(ep / "targets.npy")):
+            out = vision.run(None, {"x": x[t:t + 1]})[0]
+            f = localize.run(None, {"g": out})[0] if localize else out
+            err.append(f[0] - target)
+    err = np.array(err)
+    d = np.linalg.norm(err, axis=1)
+    near = d < 0.1
+    print(f"{bundle.name} on {demos}: {len(d)} frames, |f - target| median {np.median(d):.3f} mean {d.mean():.3f}, "
+          f"beyond 0.05: {(d > 0.05).mean():.0%}, beyond 0.1: {(~near).mean():.0%}; within 0.1: "
+          f"bias (x, y) {err[near].mean(0).round(4)}, sd {err[near].std(0).round(4)}")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 3:
+        sys.exit(__doc__)
+    main(Path(sys.argv[1]), Path(sys.argv[2]))
