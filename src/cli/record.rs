@@ -17,9 +17,9 @@
 //!
 //! `--noise P` (scripted expert only) perturbs the demonstrator, as DART does (Laskey et al.,
 //! 2017): at each tick, with probability P, while the tip is clear of the objects (25 mm up),
-//! the arm is sent a random dx and dy instead of the expert's, while `actions.npy` keeps what the expert wanted there. The demonstrations then
-//! show how to recover from the small errors a learnt policy makes, as a person's do; a
-//! perfect script only ever shows the one ideal path.
+//! the arm is sent a random dx and dy instead of the expert's, while `actions.npy` keeps what
+//! the expert wanted there. The demonstrations then show how to recover from the small errors
+//! a learnt policy makes, as a person's do; a perfect script only ever shows the one ideal path.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -81,17 +81,20 @@ struct Recorder {
 impl Brain for Recorder {
     fn decide(&mut self, frame: &Frame, state: &[f32]) -> Result<Decision, StepError> {
         let d = self.inner.decide(frame, state)?;
+        let (tip, o) = {
+            let w = self.world.lock().expect("world lock");
+            (w.tip, w.objects[self.target])
+        };
         let mut sent = d;
         // Only while the tip is clear of every object: a 10 mm kick in contact is as wide as a
         // push's friction cone and would end the demonstration rather than show a recovery.
-        let clear = self.world.lock().expect("world lock").tip[2] >= OBJECT_HEIGHT_MM + 10.0;
+        let clear = tip[2] >= OBJECT_HEIGHT_MM + 10.0;
         if self.noise > 0.0 && clear && self.rng.f64() < self.noise {
             sent.steps[0] = self.rng.i32(-1..=1);
             sent.steps[1] = self.rng.i32(-1..=1);
         }
         let as_row =
             |d: &Decision| [d.steps[0] as i64, d.steps[1] as i64, d.steps[2] as i64, d.gripper.as_state() as i64];
-        let o = self.world.lock().expect("world lock").objects[self.target];
         let (u, v) = TASK_VIEW.to_pixel(o.x, o.y, 1, 1);
         let mut log = self.log.lock().expect("log lock");
         let mut s = [0.0; 4];
