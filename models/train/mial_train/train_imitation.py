@@ -89,9 +89,10 @@ def load(data: Path):
 
 def shift_by_cells(x, tgt, cells: int, cell_px: int, gen, prob: float = 1.0):
     """Translate each image of x, with probability `prob`, by a random whole number of
-    feature-map cells (up to `cells` each way, zero included), filling with its corner colour, and move its target with it. Whole cells keep
-    every object's cell, hence the preference order and the label, exactly; an image whose
-    target would come within one cell of the border stays unshifted. Returns the images, the
+    feature-map cells (up to `cells` each way, zero included), filling with its corner colour,
+    and move its target with it. Whole cells keep every object's cell, hence the preference
+    order and the label, exactly; an image whose target would come within one cell of the
+    border stays unshifted. Returns the images, the
     targets and which samples moved (the action loss skips those: the arm did not move)."""
     n, _, h, w = x.shape
     k = torch.randint(-cells, cells + 1, (n, 2), generator=gen) * cell_px  # (dx, dy) pixels
@@ -100,13 +101,13 @@ def shift_by_cells(x, tgt, cells: int, cell_px: int, gen, prob: float = 1.0):
     moved_t = tgt + k.float() / torch.tensor([w, h], dtype=torch.float32)
     inside = ((moved_t > cell_px / torch.tensor([w, h])) & (moved_t < 1 - cell_px / torch.tensor([w, h]))).all(1)
     k[~inside] = 0
+    moved = (k != 0).any(1)
     out = x.clone()
-    for i in torch.nonzero((k != 0).any(1)).flatten().tolist():
+    for i in torch.nonzero(moved).flatten().tolist():
         dx, dy = int(k[i, 0]), int(k[i, 1])
         out[i] = x[i, :, :1, :1]
         out[i, :, max(dy, 0):h + min(dy, 0), max(dx, 0):w + min(dx, 0)] = \
             x[i, :, max(-dy, 0):h + min(-dy, 0), max(-dx, 0):w + min(-dx, 0)]
-    moved = (k != 0).any(1)
     return out, torch.where(moved[:, None], moved_t, tgt), moved
 
 
@@ -239,6 +240,7 @@ def main(argv=None) -> int:
         idx = torch.randint(0, len(x), (min(a.batch, len(x)),), generator=gen)
         xb, tb, moved = x[idx], tgt[idx], torch.zeros(len(idx), dtype=torch.bool)
         if a.shift_cells > 0:
+            # A feature cell is 4 pixels: the Fig. 2 trunk pools twice.
             xb, tb, moved = shift_by_cells(xb, tb, a.shift_cells, 4, gen, a.shift_prob)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=a.bf16):
             g = trunk(xb)
