@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # The whole Table I grid: renders the data with mial, trains the six methods at each
 # training-set size, and exports one bundle per (method, N) into models/.
-#   models/train/run_table1.sh [--background] [STEPS] [SIZES...]
+#   models/train/run_table1.sh [--background] [SIZES...]        (default: 4096 32 8)
+# Each run is models/train/recipes/$RECIPE.toml (default table1) with --method and --n-train;
+# METHODS (default: all six) and JOBS (parallel runs, one thread each; default 2) narrow it.
+# Each run's collapse diagnostics go to models/train/diag/loc-METHOD-nN.jsonl.
 # Run from the repository root with the trainer's venv as $PYTHON (or python3 on PATH).
 # --background detaches (nohup) and returns at once; follow models/train/table1.log.
 set -euo pipefail
@@ -11,22 +14,26 @@ if [ "${1:-}" = "--background" ]; then
   echo "grid running in the background (pid $!); progress: tail -f models/train/table1.log"
   exit 0
 fi
-steps=${1:-600}
-shift || true
-sizes=${*:-32 4096 8}
+sizes=${*:-4096 32 8}
 py=${PYTHON:-python3}
 data=${DATA:-target/table1-data}
+recipe=${RECIPE:-table1}
+jobs=${JOBS:-2}
 cargo build --release --quiet
-./target/release/mial synth localization --split train --n 4096 --seed 1 --out "$data/train"
-./target/release/mial synth localization --split test --n 512 --seed 2 --out "$data/val"
+[ -f "$data/train/meta.json" ] || ./target/release/mial synth localization --split train --n 4096 --seed 1 --out "$data/train"
+[ -f "$data/val/meta.json" ] || ./target/release/mial synth localization --split test --n 512 --seed 2 --out "$data/val"
 data=$(realpath "$data")
 log=models/train/table1.log
+mkdir -p models/train/diag
 : > "$log"
 for n in $sizes; do
-  for method in score coord onehot softmax conv fc; do
-    (cd models/train && "$py" -m mial_train.train_localization --method "$method" --n-train "$n" \
-        --data "$data/train" --val "$data/val" --steps "$steps" --out "../loc-$method-n$n") 2>&1 \
-      | grep --line-buffered -v -i warning | tee -a "$log"
+  for method in ${METHODS:-score coord onehot softmax conv fc}; do
+    while [ "$(jobs -rp | wc -l)" -ge "$jobs" ]; do wait -n; done
+    (cd models/train && "$py" -m mial_train.train_localization --recipe "recipes/$recipe.toml" \
+        --method "$method" --n-train "$n" --data "$data/train" --val "$data/val" \
+        --diag "diag/loc-$method-n$n.jsonl" --out "../loc-$method-n$n") 2>&1 \
+      | grep --line-buffered -v -i -e warning -e "^ " -e "Consider using" | tee -a "$log" &
   done
 done
+wait
 echo "grid done" | tee -a "$log"

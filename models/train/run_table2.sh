@@ -14,7 +14,7 @@ if [ "${1:-}" = "--background" ]; then
   echo "Table II running in the background (pid $!); progress: tail -f models/train/table2.log"
   exit 0
 fi
-steps=${1:-1500}  # FC steps; the score runs use the steps of the recipe below
+steps=${1:-1500}  # FC steps; the score runs use the steps of their recipe
 py=${PYTHON:-python3}
 demos=${DEMOS:-target/table2-demos}
 cargo build --release --quiet
@@ -27,20 +27,14 @@ for task in reach push pick-place; do
   ./target/release/mial record --task "$task" --episodes 20 --seed 1000 --out "$demos/$task-val" | tee -a "$log"
 done
 demos=$(realpath "$demos")
-# The recipe of the committed bundles (docs/experiments/table2.md): auxiliary f loss and images shifted
-# by whole feature cells for both methods; for the score map a frozen localizer (g weight 80,
-# score weight -120); then, for both, the policy fitted alone on the frozen network's f
-# (--policy-steps), seeing each frame with the table moved by up to 40 mm (--policy-shift).
-score="--sharpness 80 --score-init -120 --freeze-score --lr-loc 0 --aux-f 10"
-declare -A extra=([reach]="--steps 1000 --lr 5e-4" [push]="--steps 600 --lr 3e-4 --seed 1"
-                  [pick-place]="--steps 1000 --lr 5e-4")
+# The recipes of the committed bundles (docs/experiments/table2.md): models/train/recipes/
+# il-score-TASK.toml and il-fc.toml.
 for task in reach push pick-place; do
   for method in score fc; do
-    if [ "$method" = score ]; then flags="$score ${extra[$task]}"; else flags="--steps ${steps:-1500} --aux-f 10"; fi
-    flags="$flags --shift-cells 2 --shift-prob 0.5 --policy-steps 5000 --policy-shift 40 --val $demos/$task-val"
+    if [ "$method" = score ]; then r="recipes/il-score-$task.toml"; else r="recipes/il-fc.toml --steps $steps"; fi
     # shellcheck disable=SC2086
-    (cd models/train && "$py" -m mial_train.train_imitation --method "$method" --data "$demos/$task" \
-        --batch 16 --threads 1 $flags --out "../il-$task-$method") 2>&1 \
+    (cd models/train && "$py" -m mial_train.train_imitation --recipe $r --data "$demos/$task" \
+        --val "$demos/$task-val" --out "../il-$task-$method") 2>&1 \
       | grep --line-buffered -v -i warning | tee -a "$log" &
   done
   wait

@@ -1,8 +1,6 @@
 """Write a mial model bundle (docs/bundles.md): ONNX graphs, manifest.toml, golden pairs."""
 from __future__ import annotations
 
-import argparse
-import copy
 import hashlib
 import json
 import os
@@ -168,37 +166,3 @@ def write_bundle(out: Path, *, name: str, vision, loc: Localizer | None, policy:
     manifest["source"] = source
     manifest["files"] = {f: hashlib.sha256((out / f).read_bytes()).hexdigest() for f in files}
     (out / "manifest.toml").write_text(_toml(manifest))
-
-
-def add_run_args(ap) -> None:
-    """The options every trainer shares: seed, threads, bf16 autocast, output bundle."""
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=True)
-    ap.add_argument("--out", type=Path, required=True)
-
-
-class BestWindow:
-    """Keeps the weights of the 100-step window with the lowest mean training loss: a run can
-    collapse late (g saturated, f pinned), and its last weights are then its worst."""
-
-    def __init__(self, modules, every: int = 100):
-        self.modules, self.every = list(modules), every
-        self.best, self.step, self.state, self.window = float("inf"), None, None, []
-
-    def add(self, step: int, loss: float) -> None:
-        self.window.append(loss)
-        if step % self.every == 0:
-            mean = sum(self.window) / len(self.window)
-            if mean < self.best:
-                self.best, self.step = mean, step
-                self.state = [copy.deepcopy(m.state_dict()) for m in self.modules]
-            self.window = []
-
-    def restore(self) -> bool:
-        """Loads the kept weights; False when no window ended (fewer steps than one window)."""
-        if self.state is None:
-            return False
-        for m, sd in zip(self.modules, self.state):
-            m.load_state_dict(sd)
-        return True

@@ -38,6 +38,17 @@ class Trunk(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.body(x)
 
+    def features(self, x: torch.Tensor, tanh_fp32: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        """(u, g): the last 1x1 conv's output before the tanh, and g. With `tanh_fp32` the 1x1
+        conv and the tanh run in f32 even under an autocast (the same function as `forward`)."""
+        h = self.body[:-2](x)
+        if tanh_fp32:
+            with torch.autocast(x.device.type, enabled=False):
+                u = self.body[-2](h.float())
+        else:
+            u = self.body[-2](h)
+        return u, torch.tanh(u)
+
 
 def cell_centres(n: int) -> torch.Tensor:
     """Coordinate of each feature-map cell centre in [0, 1] (the manifest's `unit-cell-centre`)."""
@@ -139,6 +150,19 @@ class Policy(nn.Module):
         h = self.trunk(torch.cat([f, c], dim=1))
         outs = [head(torch.cat([h, prev[:, : self.offsets[i]]], dim=1)) for i, head in enumerate(self.heads)]
         return torch.cat(outs, dim=1)
+
+
+class Vision(nn.Module):
+    """What vision.onnx computes: the trunk, and for the regression baselines their head too
+    (then the graph's output is f instead of g)."""
+
+    def __init__(self, trunk: Trunk, reg: "Regression | None" = None):
+        super().__init__()
+        self.trunk, self.reg = trunk, reg
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        g = self.trunk(x)
+        return g if self.reg is None else self.reg(g)
 
 
 class Regression(nn.Module):

@@ -30,8 +30,10 @@ import torch
 from torch import nn
 import torch.nn.functional as F
 
-from .bundle import BestWindow, add_run_args, write_bundle
-from .model import HEAD_SIZES, Localizer, Policy, Regression, Trunk
+from . import loop, recipe
+from .bundle import write_bundle
+from .loop import Batch, add_live_range_args, add_loop_args, live_range_penalty
+from .model import HEAD_SIZES, Localizer, Policy, Regression, Trunk, Vision
 
 MEAN, STD = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
 # Action values of each head (bundle.ACTION_HEADS) -> class index.
@@ -50,18 +52,6 @@ class NormalisedPolicy(Policy):
 
     def forward(self, f, c, prev):
         return super().forward((f - 0.5) / 0.25, (c - self.c_mean) / self.c_std, prev)
-
-
-class Vision(nn.Module):
-    """What vision.onnx computes: the trunk (score) or the trunk and the FC head (fc)."""
-
-    def __init__(self, trunk, reg=None):
-        super().__init__()
-        self.trunk, self.reg = trunk, reg
-
-    def forward(self, x):
-        g = self.trunk(x)
-        return g if self.reg is None else self.reg(g)
 
 
 def load(data: Path):
@@ -173,17 +163,13 @@ def fit_policy(policy, fs, c, cls, prev, steps: int, lr: float, tag: str,
     policy.eval()
 
 
-def main(argv=None) -> int:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--method", required=True, choices=["score", "fc"])
-    ap.add_argument("--data", type=Path, required=True, help="a `mial record` directory")
-    ap.add_argument("--steps", type=int, default=1500)
-    ap.add_argument("--batch", type=int, default=32)
-    ap.add_argument("--lr", type=float, default=1e-3)
-    ap.add_argument("--lr-loc", type=float, default=5e-2, help="Adam lr of the localization layer's few parameters")
+    ap.add_argument("--method", choices=["score", "fc"])
+    ap.add_argument("--data", type=Path, help="a `mial record` directory")
     ap.add_argument("--sharpness", type=float, default=40.0, help="initial 1x1 weight on g")
     ap.add_argument("--score-init", type=float, default=-20.0, help="initial score-map weight")
-    ap.add_argument("--freeze-score", action="store_true",
+    ap.add_argument("--freeze-score", action=argparse.BooleanOptionalAction, default=False,
                     help="keep the score-map weight at --score-init (paper III-F: the ordering is enforced)")
     ap.add_argument("--trunk-gain", type=float, default=1.0,
                     help="scale the trunk's last 1x1 conv at init so g starts with contrast")
@@ -193,7 +179,6 @@ def main(argv=None) -> int:
                     help="augment: translate images by up to this many feature cells (f loss only; 0: off)")
     ap.add_argument("--shift-prob", type=float, default=1.0,
                     help="fraction of a batch --shift-cells draws a shift for (the rest trains the actions too)")
-    ap.add_argument("--clip", type=float, default=1.0, help="gradient-norm clip (0: off)")
     ap.add_argument("--policy-steps", type=int, default=0,
                     help="full-batch steps fitting the policy alone on the frozen network's f (0: off)")
     ap.add_argument("--lr-policy", type=float, default=3e-3, help="Adam lr of the --policy-steps stage")
@@ -201,49 +186,58 @@ def main(argv=None) -> int:
                     help="--policy-steps sees each frame with the table moved by up to MM (needs the "
                          "camera's calibration, meta.json view_mm; 0: off)")
     ap.add_argument("--val", type=Path, help="held-out `mial record` directory to report on (never trained on)")
-    add_run_args(ap)
-    a = ap.parse_args(argv)
+    add_live_range_args(ap)
+    add_loop_args(ap, steps=1500, lr=1e-3, clip=1.0)
+    # A run can collapse late (g pinned at -1, f constant): keep the best window by default.
+    ap.set_defaults(keep_best=True)
+    return ap
+
+
+def build(a, h: int, w: int):
+    trunk = Trunk(1)
+    with torch.no_grad():
+        trunk.body[-2].weight.mul_(a.trunk_gain)
+    if a.method == "fc":
+        return trunk, None, Regression("fc", 1, h // 4, w // 4)
+    loc = Localizer(1, h // 4, w // 4, "score")
+    with torch.no_grad():
+        loc.conv.weight.zero_()
+        loc.conv.weight[0, 0] = a.sharpness
+        loc.conv.bias.zero_()
+        loc.score_weight.fill_(a.score_init)
+    loc.score_weight.requires_grad_(not a.freeze_score)
+    return trunk, loc, None
+
+
+def main(argv=None) -> int:
+    ap = parser()
+    a = recipe.parse(ap, argv, ("method", "data", "out"))
     torch.manual_seed(a.seed)
     torch.set_num_threads(a.threads)
     x, c, cls, tgt, raw, states, meta, n_eps = load(a.data)
     h, w = x.shape[2], x.shape[3]
-    trunk = Trunk(1)
-    with torch.no_grad():
-        trunk.body[-2].weight.mul_(a.trunk_gain)
-    if a.method == "score":
-        loc, reg = Localizer(1, h // 4, w // 4, "score"), None
-        with torch.no_grad():
-            loc.conv.weight.zero_()
-            loc.conv.weight[0, 0] = a.sharpness
-            loc.conv.bias.zero_()
-            loc.score_weight.fill_(a.score_init)
-        loc.score_weight.requires_grad_(not a.freeze_score)
-    else:
-        loc, reg = None, Regression("fc", 1, h // 4, w // 4)
-    std = c.std(dim=0).clamp(min=1e-3)
-    policy = NormalisedPolicy(c.mean(dim=0), std)
+    trunk, loc, reg = build(a, h, w)
+    policy = NormalisedPolicy(c.mean(dim=0), c.std(dim=0).clamp(min=1e-3))
     prev = one_hot_prev(cls)
     main_params = list(trunk.parameters()) + list(policy.parameters()) + (list(reg.parameters()) if reg else [])
     groups = [{"params": main_params, "lr": a.lr}]
     if loc is not None:
         groups.append({"params": [p for p in loc.parameters() if p.requires_grad], "lr": a.lr_loc})
-    opt = torch.optim.Adam(groups)
     gen = torch.Generator().manual_seed(a.seed)
     t0 = time.time()
-    modules = [m for m in (trunk, loc, reg, policy) if m is not None]
-    # A run can collapse late (g pinned at -1, f constant; no gradient comes back through the
-    # saturated tanh): keep the weights of the best 100-step window of the training loss.
-    keep = BestWindow(modules)
-    print(f"[{a.method} {meta['task']}] {n_eps} episodes, {len(x)} frames {w}x{h}", flush=True)
+    tag = f"[{a.method} {meta['task']}]"
+    print(f"{tag} {n_eps} episodes, {len(x)} frames {w}x{h}", flush=True)
     held_out = load(a.val) if a.val is not None else None
-    for step in range(1, a.steps + 1):
+    last = {}
+
+    def batch(step: int) -> Batch:
         idx = torch.randint(0, len(x), (min(a.batch, len(x)),), generator=gen)
         xb, tb, moved = x[idx], tgt[idx], torch.zeros(len(idx), dtype=torch.bool)
         if a.shift_cells > 0:
             # A feature cell is 4 pixels: the Fig. 2 trunk pools twice.
             xb, tb, moved = shift_by_cells(xb, tb, a.shift_cells, 4, gen, a.shift_prob)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=a.bf16):
-            g = trunk(xb)
+            u, g = trunk.features(xb, a.tanh_fp32)
         # The localizer in f32: score differences of neighbouring cells (1/(H*W)) vanish in bf16.
         f = loc(g.float()) if loc is not None else reg(g.float())
         keep_a = ~moved
@@ -251,38 +245,44 @@ def main(argv=None) -> int:
         loss = heads_loss(logits, cls[idx][keep_a]) if keep_a.any() else f.sum() * 0
         if a.aux_f > 0:
             loss = loss + a.aux_f * ((f.float() - tb) ** 2).sum(dim=1).mean()
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        if a.clip > 0:
-            torch.nn.utils.clip_grad_norm_([p for grp in groups for p in grp["params"]], a.clip)
-        opt.step()
-        keep.add(step, loss.item())
-        if step % 100 == 0 or step == a.steps:
-            # g pinned at -1 everywhere is the collapse to a constant f: worth seeing early.
-            f_err = float(((f.detach().float() - tb) ** 2).sum(dim=1).sqrt().mean())
-            print(f"[{a.method} {meta['task']}] step {step}/{a.steps} loss {loss.item():.4f} "
-                  f"g in [{float(g.detach().min()):.2f}, {float(g.detach().max()):.2f}] |f - target| {f_err:.3f} "
-                  f"{time.time() - t0:.0f}s", flush=True)
+        loss = loss + live_range_penalty(u, a.live_margin, a.live_weight)
+        f_err = float(((f.detach().float() - tb) ** 2).sum(dim=1).sqrt().mean())
+        last.update(g=g.detach(), f_err=f_err)
+        z = loc.logits(g.float()).flatten(1) if loc is not None else None
+        return Batch(loss, g=g, logits=z, pre=u, log={"f_err": f_err})
+
+    def progress(step: int) -> str:
+        # g pinned at -1 everywhere is the collapse to a constant f: worth seeing early.
+        g = last["g"]
+        msg = f" g in [{float(g.min()):.2f}, {float(g.max()):.2f}] |f - target| {last['f_err']:.3f}"
         if held_out is not None and (step % 500 == 0 or step == a.steps):
             trunk.eval()
             err = (locate(Vision(trunk, reg), loc, held_out[0]) - held_out[3]).norm(dim=1).mean()
             trunk.train()
-            print(f"[{a.method} {meta['task']}] step {step} held-out |f - target| {float(err):.3f}", flush=True)
-    if keep.restore():
-        print(f"[{a.method} {meta['task']}] kept the weights of steps {keep.step - 99}-{keep.step} "
-              f"(mean loss {keep.best:.4f})")
+            msg += f" held-out |f - target| {float(err):.3f}"
+        return msg
+
+    keep = loop.run(a, groups, batch, modules=[m for m in (trunk, loc, reg, policy) if m is not None],
+                    trunk=trunk, tag=tag, every=progress)
     vision = Vision(trunk, reg).eval()
     policy.eval()
-    tag = f"[{a.method} {meta['task']}]"
     fs = locate(vision, loc, x)
     if a.policy_steps > 0:
         fit_policy(policy, fs, c, cls, prev, a.policy_steps, a.lr_policy, tag,
                    view=meta["view_mm"], shift_mm=a.policy_shift, seed=a.seed)
+    export(a, argv, vision, loc, policy, (x, c, cls, raw, states, meta, n_eps), held_out, fs, prev,
+           keep.step if keep is not None else a.steps, t0, tag)
+    return 0
+
+
+def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0, tag) -> None:
+    x, c, cls, raw, states, meta, n_eps = data
+    h, w = x.shape[2], x.shape[3]
     # Teacher-forced per-head accuracy on the training frames: how well it imitates.
     fit = head_accuracy(policy, fs, c, cls, prev)
     print(f"{tag} teacher-forced train accuracy per head {[round(v, 3) for v in fit]}")
     val = None
-    if a.val is not None:
+    if held_out is not None:
         vx, vc, vcls, vtgt, *_ = held_out
         vfs = locate(vision, loc, vx)
         val = {"frames": len(vx), "f_error": float((vfs - vtgt).norm(dim=1).mean()),
@@ -294,15 +294,15 @@ def main(argv=None) -> int:
     write_bundle(
         a.out, name=a.out.name, vision=vision, loc=loc, policy=policy, input_hw=(h, w),
         mean=MEAN, std=STD, golden_images=[np.ascontiguousarray(raw[i]) for i in pick],
-        golden_states=[states[i] for i in pick], regression="fc" if reg is not None else None,
+        golden_states=[states[i] for i in pick], regression="fc" if vision.reg is not None else None,
         source={"command": "python -m mial_train.train_imitation " + " ".join(argv or sys.argv[1:]),
-                "data_seed": meta["first_seed"], "task": meta["task"], "episodes": n_eps, "frames": len(x),
-                "method": a.method, "steps": a.steps, "aux_f": a.aux_f, "shift_cells": a.shift_cells,
-                "kept_step": keep.step or a.steps, "trained": True, "seconds": round(time.time() - t0),
-                "train_head_accuracy": fit, "policy_steps": a.policy_steps, "policy_shift_mm": a.policy_shift,
+                "recipe": recipe.relative(a.recipe) or "", "data_seed": meta["first_seed"], "task": meta["task"],
+                "episodes": n_eps, "frames": len(x), "method": a.method, "steps": a.steps, "aux_f": a.aux_f,
+                "shift_cells": a.shift_cells, "kept_step": kept_step, "trained": True,
+                "seconds": round(time.time() - t0), "train_head_accuracy": fit, "policy_steps": a.policy_steps,
+                "policy_shift_mm": a.policy_shift,
                 **({f"val_{k}": v for k, v in val.items()} if val else {}), "torch": torch.__version__})
     print(f"wrote {a.out} in {time.time() - t0:.0f}s")
-    return 0
 
 
 if __name__ == "__main__":

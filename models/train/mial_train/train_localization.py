@@ -19,8 +19,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from .bundle import BestWindow, add_run_args, write_bundle
-from .model import Localizer, Regression, Trunk
+from . import loop, recipe
+from .bundle import write_bundle
+from .loop import Batch, add_live_range_args, add_loop_args, live_range_penalty
+from .model import Localizer, Regression, Trunk, Vision
 
 MEAN, STD = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
 PRIORS = {"softmax": "none", "onehot": "one-hot", "coord": "coord", "score": "score"}
@@ -30,9 +32,10 @@ SHARPNESS = 10.0
 
 
 class Net(nn.Module):
-    def __init__(self, method: str, size: int, sharpness: float = SHARPNESS, score_init: float = 0.0):
+    def __init__(self, method: str, size: int, sharpness: float = SHARPNESS, score_init: float = 0.0,
+                 dropout: float = 0.1):
         super().__init__()
-        self.trunk = Trunk(1)
+        self.trunk = Trunk(1, dropout)
         hg = size // 4
         if method in ("fc", "conv"):
             self.loc = None
@@ -53,18 +56,6 @@ class Net(nn.Module):
     def forward(self, x):
         g = self.trunk(x)
         return self.reg(g) if self.loc is None else self.loc(g)
-
-
-class Vision(nn.Module):
-    """What vision.onnx computes: the trunk, and for regression methods the head too."""
-
-    def __init__(self, net: Net):
-        super().__init__()
-        self.net = net
-
-    def forward(self, x):
-        g = self.net.trunk(x)
-        return g if self.net.reg is None else self.net.reg(g)
 
 
 def load(data: Path, n: int | None = None):
@@ -89,39 +80,39 @@ def accuracy(net: Net, x, y, size: int) -> float:
     return float(((d[:, 0] < 8) & (d[:, 1] < 8)).float().mean())
 
 
-def main(argv=None) -> int:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--method", required=True, choices=["fc", "conv", "softmax", "onehot", "coord", "score"])
-    ap.add_argument("--data", type=Path, required=True, help="training scenes (mial synth --split train)")
-    ap.add_argument("--n-train", type=int, required=True)
+    ap.add_argument("--method", choices=["fc", "conv", "softmax", "onehot", "coord", "score"])
+    ap.add_argument("--data", type=Path, help="training scenes (mial synth --split train)")
+    ap.add_argument("--n-train", type=int)
     ap.add_argument("--val", type=Path, help="test scenes for the progress log (mial synth --split test)")
-    ap.add_argument("--steps", type=int, default=1500)
-    ap.add_argument("--batch", type=int, default=32)
-    ap.add_argument("--lr", type=float, default=1e-3)
-    ap.add_argument("--lr-loc", type=float, default=5e-2, help="Adam lr of the localization layer's few parameters")
     ap.add_argument("--score-weight", type=float,
-                    help="freeze the score map's weight at this value (paper §III-F: the ordering is enforced, not learnt)")
+                    help="freeze the score map's weight at this value (paper III-F: the ordering is enforced, "
+                         "not learnt); methods without a score map ignore it, so one recipe serves all six")
     ap.add_argument("--sharpness", type=float, default=SHARPNESS,
                     help="initial 1x1 weight on g (fixed for the plain softmax)")
     ap.add_argument("--score-init", type=float, default=0.0,
                     help="initial score-map weight (learnt unless --score-weight freezes it)")
-    ap.add_argument("--clip", type=float, default=0.0, help="gradient-norm clip (0: off)")
-    ap.add_argument("--cosine", action="store_true",
-                    help="decay every lr to 0 over the run on a half cosine (default: constant)")
-    ap.add_argument("--keep-best", action="store_true",
-                    help="export the weights of the 100-step window with the lowest mean training loss "
-                         "(a run can collapse late: f pinned near the mean label, loss ~0.095)")
-    add_run_args(ap)
-    a = ap.parse_args(argv)
+    ap.add_argument("--dropout", type=float, default=0.1, help="dropout before the trunk's last 1x1 conv")
+    ap.add_argument("--fixed-batch", action=argparse.BooleanOptionalAction, default=False,
+                    help="train every step on the same first --batch scenes (no sampling; ablation of batch composition)")
+    add_live_range_args(ap)
+    ap.add_argument("--bf16-head", action=argparse.BooleanOptionalAction, default=False,
+                    help="run the localizer or regression head under the autocast too")
+    add_loop_args(ap, steps=1500, lr=1e-3, clip=0.0)
+    return ap
+
+
+def main(argv=None) -> int:
+    ap = parser()
+    a = recipe.parse(ap, argv, ("method", "data", "n_train", "out"))
     torch.manual_seed(a.seed)
     torch.set_num_threads(a.threads)
     x, y, raw, meta = load(a.data, a.n_train)
     size = meta["size"]
     val = load(a.val, 512) if a.val else None
-    net = Net(a.method, size, a.sharpness, a.score_init)
-    if a.score_weight is not None:
-        if a.method != "score":
-            ap.error("--score-weight applies to --method score only")
+    net = Net(a.method, size, a.sharpness, a.score_init, a.dropout)
+    if a.score_weight is not None and a.method == "score":
         with torch.no_grad():
             net.loc.score_weight.fill_(a.score_weight)
         net.loc.score_weight.requires_grad_(False)
@@ -130,37 +121,33 @@ def main(argv=None) -> int:
     groups = [{"params": [p for p in net.parameters() if id(p) not in loc_ids and p.requires_grad], "lr": a.lr}]
     if loc_params:
         groups.append({"params": loc_params, "lr": a.lr_loc})
-    opt = torch.optim.Adam(groups)
     gen = torch.Generator().manual_seed(a.seed)
-    t0 = time.time()
-    keep = BestWindow([net]) if a.keep_best else None
-    base_lr = [grp["lr"] for grp in groups]
-    for step in range(1, a.steps + 1):
-        if a.cosine:
-            # The late collapse (g saturated at -1) comes after the loss has levelled off; a
-            # shrinking step keeps the converged weights where they are.
-            for grp, lr in zip(opt.param_groups, base_lr):
-                grp["lr"] = lr * 0.5 * (1 + np.cos(np.pi * (step - 1) / a.steps))
-        idx = torch.randint(0, len(x), (min(a.batch, len(x)),), generator=gen)
+    tag = f"[{a.method} n={a.n_train}]"
+
+    def batch(step: int) -> Batch:
+        n = min(a.batch, len(x))
+        idx = torch.arange(n) if a.fixed_batch else torch.randint(0, len(x), (n,), generator=gen)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=a.bf16):
-            f = net(x[idx])
+            u, g = net.trunk.features(x[idx], a.tanh_fp32)
+        # The head in f32 unless --bf16-head: score differences of neighbouring cells
+        # (1/(H*W) of the score weight) vanish in bf16.
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=a.bf16 and a.bf16_head):
+            gh = g if a.bf16_head else g.float()
+            if net.loc is None:
+                f, z = net.reg(gh), None
+            else:
+                z, f = net.loc.logits(gh).flatten(1), net.loc(gh)
         loss = ((f.float() - y[idx]) ** 2).sum(dim=1).mean()
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        if a.clip > 0:
-            torch.nn.utils.clip_grad_norm_(net.parameters(), a.clip)
-        opt.step()
-        if keep is not None:
-            keep.add(step, loss.item())
-        if step % 100 == 0 or step == a.steps:
-            msg = f"[{a.method} n={a.n_train}] step {step}/{a.steps} loss {loss.item():.5f} {time.time() - t0:.0f}s"
-            if val is not None and (step % 500 == 0 or step == a.steps):
-                msg += f" val-acc {accuracy(net, val[0], val[1], size) * 100:.1f}%"
-            print(msg, flush=True)
-    extra = {}
-    if keep is not None and keep.restore():
-        print(f"[{a.method} n={a.n_train}] kept the weights of steps {keep.step - 99}-{keep.step} (mean loss {keep.best:.5f})")
-        extra["kept_step"] = keep.step
+        return Batch(loss + live_range_penalty(u, a.live_margin, a.live_weight), g=g, logits=z, pre=u)
+
+    def progress(step: int) -> str:
+        if val is None or not (step % 500 == 0 or step == a.steps):
+            return ""
+        return f" val-acc {accuracy(net, val[0], val[1], size) * 100:.1f}%"
+
+    t0 = time.time()
+    keep = loop.run(a, groups, batch, modules=[net], trunk=net.trunk, tag=tag, every=progress)
+    extra = {"kept_step": keep.step} if keep is not None else {}
     net.eval()
     if val is not None:
         # PyTorch's own score on the first scenes of the val stream: `cargo test` checks that
@@ -171,12 +158,12 @@ def main(argv=None) -> int:
     pick = rng.choice(len(raw), size=min(3, len(raw)), replace=False)
     golden = [np.ascontiguousarray(raw[i]) for i in pick]
     write_bundle(
-        a.out, name=a.out.name, vision=Vision(net).eval(), loc=net.loc, policy=None, input_hw=(size, size),
-        mean=MEAN, std=STD, golden_images=golden, golden_states=[None] * len(golden),
+        a.out, name=a.out.name, vision=Vision(net.trunk, net.reg).eval(), loc=net.loc, policy=None,
+        input_hw=(size, size), mean=MEAN, std=STD, golden_images=golden, golden_states=[None] * len(golden),
         regression=a.method if a.method in ("fc", "conv") else None,
         source={"command": "python -m mial_train.train_localization " + " ".join(argv or sys.argv[1:]),
-                "data_seed": meta["seed"], "n_train": a.n_train, "method": a.method, "steps": a.steps,
-                "cosine": a.cosine,
+                "recipe": recipe.relative(a.recipe) or "", "data_seed": meta["seed"], "n_train": a.n_train,
+                "method": a.method, "steps": a.steps, "cosine": a.cosine, "bf16": a.bf16,
                 "sprite": meta["sprite"], "trained": True, "seconds": round(time.time() - t0),
                 "torch": torch.__version__, **extra})
     print(f"wrote {a.out} in {time.time() - t0:.0f}s")

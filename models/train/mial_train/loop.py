@@ -1,0 +1,165 @@
+"""The one training loop both trainers share.
+
+Adam over parameter groups, an optional half-cosine decay, gradient-norm clipping, the
+best-window keeper, a progress line every 100 steps, and the collapse diagnostics
+(`--diag FILE.jsonl`): per logged step the fraction of g cells saturated at +-1, the fraction
+whose tanh gradient is exactly zero in the dtype g was computed in, the pre-tanh mean and
+spread, the softmax's normalised entropy, and the gradient norm of every trunk layer.
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import torch
+from torch import nn
+
+
+
+@dataclass
+class Batch:
+    """What a trainer's batch function hands back for one step."""
+
+    loss: torch.Tensor
+    g: torch.Tensor | None = None  # the trunk's output, in the dtype it was computed in
+    logits: torch.Tensor | None = None  # the localizer's softmax logits [N, H*W]
+    pre: torch.Tensor | None = None  # the trunk's pre-tanh u
+    log: dict = field(default_factory=dict)  # extra numbers for the diagnostics line
+
+
+class BestWindow:
+    """Keeps the weights of the 100-step window with the lowest mean training loss: a run can
+    collapse late (g saturated, f pinned), and its last weights are then its worst."""
+
+    def __init__(self, modules, every: int = 100):
+        self.modules, self.every = list(modules), every
+        self.best, self.step, self.state, self.window = float("inf"), None, None, []
+
+    def add(self, step: int, loss: float) -> None:
+        self.window.append(loss)
+        if step % self.every == 0:
+            mean = sum(self.window) / len(self.window)
+            if mean < self.best:
+                self.best, self.step = mean, step
+                self.state = [copy.deepcopy(m.state_dict()) for m in self.modules]
+            self.window = []
+
+    def restore(self) -> bool:
+        """Loads the kept weights; False when no window ended (fewer steps than one window)."""
+        if self.state is None:
+            return False
+        for m, sd in zip(self.modules, self.state):
+            m.load_state_dict(sd)
+        return True
+
+
+def add_loop_args(ap: argparse.ArgumentParser, steps: int, lr: float, clip: float) -> None:
+    """The options of the loop itself (each trainer picks its own defaults)."""
+    ap.add_argument("--steps", type=int, default=steps)
+    ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--lr", type=float, default=lr)
+    ap.add_argument("--lr-loc", type=float, default=5e-2, help="Adam lr of the localization layer's few parameters")
+    ap.add_argument("--adam-eps", type=float, default=1e-8)
+    ap.add_argument("--clip", type=float, default=clip, help="gradient-norm clip (0: off)")
+    ap.add_argument("--cosine", action=argparse.BooleanOptionalAction, default=False,
+                    help="decay every lr to 0 over the run on a half cosine (default: constant)")
+    ap.add_argument("--keep-best", action=argparse.BooleanOptionalAction, default=False,
+                    help="export the weights of the 100-step window with the lowest mean training loss")
+    ap.add_argument("--diag", type=Path, help="write collapse diagnostics (JSON lines) to this file")
+    ap.add_argument("--diag-every", type=int, default=10, help="steps between diagnostics lines")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=True,
+                    help="bf16 autocast for the trunk (fp32 with --no-bf16)")
+    ap.add_argument("--out", type=Path)
+
+
+def add_live_range_args(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--tanh-fp32", action=argparse.BooleanOptionalAction, default=False,
+                    help="run the trunk's last 1x1 conv and tanh in f32 under the bf16 autocast")
+    ap.add_argument("--live-margin", type=float, default=3.0,
+                    help="|pre-tanh| beyond which --live-weight penalises (tanh(3) = 0.995)")
+    ap.add_argument("--live-weight", type=float, default=0.0,
+                    help="weight of mean(relu(|u| - margin)^2) on the trunk's pre-tanh u (0: off)")
+
+
+def live_range_penalty(u: torch.Tensor, margin: float, weight: float) -> torch.Tensor:
+    """Keeps the tanh in its live range: without it the position loss rewards pushing every
+    background cell's pre-activation down without end, Adam turns that vanishing reward into
+    full-size steps, and the target cell's u goes down with the shared last layer until its
+    gradient is zero (in bf16, exactly zero beyond |u| ~ 3.5)."""
+    if weight <= 0:
+        return u.sum() * 0
+    return weight * torch.relu(u.float().abs() - margin).pow(2).mean()
+
+
+def diagnostics(g: torch.Tensor | None, logits: torch.Tensor | None, pre: torch.Tensor | None) -> dict:
+    d = {}
+    if g is not None:
+        g = g.detach()
+        d["g_sat_neg"] = float((g < -0.99).float().mean())
+        d["g_sat_pos"] = float((g > 0.99).float().mean())
+        # tanh's backward is (1 - y^2) in y's own dtype: in bf16 every |y| > 0.998 rounds to 1
+        # and its gradient is exactly zero.
+        d["g_dead"] = float(((1 - g * g) == 0).float().mean())
+        d["g_mean"] = float(g.float().mean())
+    if pre is not None:
+        pre = pre.detach().float()
+        d["pre_mean"], d["pre_std"] = float(pre.mean()), float(pre.std())
+    if logits is not None:
+        p = torch.softmax(logits.detach().float(), dim=1)
+        h = -(p * torch.log(p.clamp_min(1e-30))).sum(1).mean()
+        d["entropy"] = float(h / math.log(logits.shape[1]))
+    return d
+
+
+def grad_norms(trunk: nn.Module | None) -> dict:
+    if trunk is None:
+        return {}
+    return {f"grad_{i}": float(m.weight.grad.norm()) for i, m in enumerate(trunk.body)
+            if isinstance(m, nn.Conv2d) and m.weight.grad is not None}
+
+
+def run(a, groups: list[dict], batch_fn: Callable[[int], Batch], *, modules, trunk: nn.Module | None,
+        tag: str, every: Callable[[int], str] | None = None) -> BestWindow | None:
+    """Train for a.steps; returns the keeper when --keep-best asked for one (restored)."""
+    params = [p for grp in groups for p in grp["params"]]
+    opt = torch.optim.Adam(groups, eps=a.adam_eps)
+    base = [grp["lr"] for grp in groups]
+    keep = BestWindow(modules) if a.keep_best else None
+    diag = open(a.diag, "w") if a.diag is not None else None
+    t0 = time.time()
+    for step in range(1, a.steps + 1):
+        if a.cosine:
+            for grp, lr in zip(opt.param_groups, base):
+                grp["lr"] = lr * 0.5 * (1 + math.cos(math.pi * (step - 1) / a.steps))
+        b = batch_fn(step)
+        opt.zero_grad(set_to_none=True)
+        b.loss.backward()
+        logging = diag is not None and (step % a.diag_every == 0 or step == 1)
+        if logging:
+            norms = grad_norms(trunk)
+        total = torch.nn.utils.clip_grad_norm_(params, a.clip if a.clip > 0 else float("inf"))
+        opt.step()
+        if keep is not None:
+            keep.add(step, b.loss.item())
+        if logging:
+            line = {"step": step, "loss": b.loss.item(), "grad_total": float(total), **norms,
+                    **diagnostics(b.g, b.logits, b.pre), **b.log}
+            diag.write(json.dumps(line) + "\n")
+            diag.flush()
+        if step % 100 == 0 or step == a.steps:
+            msg = f"{tag} step {step}/{a.steps} loss {b.loss.item():.5f} {time.time() - t0:.0f}s"
+            print(msg + (every(step) if every else ""), flush=True)
+    if diag is not None:
+        diag.close()
+    if keep is not None and keep.restore():
+        print(f"{tag} kept the weights of steps {keep.step - 99}-{keep.step} (mean loss {keep.best:.5f})")
+        return keep
+    return None

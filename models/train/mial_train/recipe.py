@@ -1,0 +1,67 @@
+"""Recipes: a trainer's settings in a TOML file (models/train/recipes/*.toml).
+
+A recipe's keys are the trainer's long options without the dashes' prefix (`lr-loc = 0.05`
+is `--lr-loc 0.05`); options given on the command line win over the recipe, and the recipe
+wins over the trainer's defaults. An unknown key is an error naming the file and the key, so
+a typo never trains silently with the default.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import tomllib
+from pathlib import Path
+
+RECIPES = Path(__file__).resolve().parent.parent / "recipes"
+
+
+def parse(ap: argparse.ArgumentParser, argv, required: tuple[str, ...]) -> argparse.Namespace:
+    """Parse argv over the defaults of `--recipe FILE`; `required` are the options (dest names)
+    that the command line or the recipe must give."""
+    ap.add_argument("--recipe", type=Path,
+                    help="TOML file of option values (models/train/recipes/); flags given here override it")
+    pre, _ = ap.parse_known_args(argv)
+    if pre.recipe is not None:
+        ap.set_defaults(**load(pre.recipe, ap))
+    a = ap.parse_args(argv)
+    missing = [d for d in required if getattr(a, d, None) is None]
+    if missing:
+        ap.error("missing " + ", ".join("--" + d.replace("_", "-") for d in missing) + " (on the command line or in the recipe)")
+    return a
+
+
+def load(path: Path, ap: argparse.ArgumentParser) -> dict:
+    """The recipe's values keyed by argparse dest, each converted by its option's type."""
+    if not path.is_file() and (RECIPES / path).is_file():
+        path = RECIPES / path
+    try:
+        doc = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        sys.exit(f"{path}: {e}")
+    actions = {a.dest: a for a in ap._actions if a.option_strings}
+    out = {}
+    for key, value in doc.items():
+        dest = key.replace("-", "_")
+        if dest in ("recipe", "help", "about") or dest not in actions:
+            if key == "about":  # free text: what the recipe is for
+                continue
+            sys.exit(f"{path}: unknown key `{key}` (the trainer's options: "
+                     + ", ".join(sorted(d.replace('_', '-') for d in actions if d not in ('help', 'recipe'))) + ")")
+        act = actions[dest]
+        if act.type is not None and not isinstance(value, bool):
+            value = act.type(value)
+        if act.choices is not None and value not in act.choices:
+            sys.exit(f"{path}: `{key}` = {value!r} is not one of {list(act.choices)}")
+        out[dest] = value
+    return out
+
+
+def relative(path: Path | None) -> str | None:
+    """A path as the manifest records it: relative to the repository, never absolute."""
+    if path is None:
+        return None
+    repo = Path(__file__).resolve().parents[3]
+    try:
+        return str(Path(path).resolve().relative_to(repo))
+    except ValueError:
+        return Path(path).name

@@ -1,0 +1,53 @@
+"""Plot the collapse diagnostics of training runs (`--diag FILE.jsonl`) side by side.
+
+    python models/train/plot_diag.py OUT.png RUN.jsonl[=LABEL] ...
+
+One column per run: the loss, the fraction of g cells saturated at -1 and at +1 and with an
+exactly zero tanh gradient, the mean pre-tanh activation, and the total gradient norm.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+def main() -> int:
+    if len(sys.argv) < 3:
+        print(__doc__)
+        return 2
+    out, runs = Path(sys.argv[1]), sys.argv[2:]
+    fig, axes = plt.subplots(4, len(runs), figsize=(3.2 * len(runs), 9), sharex=True, squeeze=False)
+    for col, spec in enumerate(runs):
+        path, _, label = spec.partition("=")
+        rows = [json.loads(line) for line in open(path)]
+        step = [r["step"] for r in rows]
+        ax = axes[:, col]
+        ax[0].set_title(label or Path(path).stem, fontsize=9)
+        ax[0].semilogy(step, [r["loss"] for r in rows])
+        ax[1].plot(step, [r.get("g_sat_neg", 0) for r in rows], label="g < -0.99")
+        ax[1].plot(step, [r.get("g_sat_pos", 0) for r in rows], label="g > 0.99")
+        ax[1].plot(step, [r.get("g_dead", 0) for r in rows], ":", label="tanh grad = 0")
+        ax[1].set_ylim(-0.05, 1.05)
+        ax[2].plot(step, [r.get("pre_mean", 0) for r in rows])
+        ax[2].axhspan(-3, 3, color="0.9")
+        ax[3].semilogy(step, [max(r["grad_total"], 1e-20) for r in rows])
+        ax[3].set_xlabel("step")
+    axes[0, 0].set_ylabel("position loss")
+    axes[1, 0].set_ylabel("fraction of g cells")
+    axes[1, 0].legend(fontsize=7)
+    axes[2, 0].set_ylabel("mean pre-tanh u")
+    axes[3, 0].set_ylabel("gradient norm")
+    fig.tight_layout()
+    fig.savefig(out, dpi=80)
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
