@@ -77,8 +77,8 @@ echo "skipped under qemu (real-time margins, the real-time loop, an aarch64 chil
 printf '  %s\n' "${skipped[@]}"
 skip_args=$(printf -- '--skip %s ' "${skipped[@]}")
 
-step "tests: localizer kernels, NEON forced"
-CMD="MIAL_LOCALIZE_KERNEL=neon cargo test --release --locked --target $target -- localize" in_root
+step "tests: localizer and fused-ELU kernels, NEON forced"
+CMD="MIAL_LOCALIZE_KERNEL=neon cargo test --release --locked --target $target -- localize fused_ops" in_root
 step "tests: the ARM tier (kernels auto-detected)"
 bundles=parity-none,parity-one-hot,parity-coord,parity-score,paper-score-120,loc-fc-n32,loc-conv-n32,il-reach-score
 CMD="MIAL_PARITY_BUNDLES=$bundles cargo test --release --locked --target $target -- $skip_args" in_root

@@ -99,3 +99,38 @@ fn run_refuses_a_profile_naming_its_file_and_key() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("control.clock"), "{err}");
 }
+
+#[test]
+fn completions_are_valid_bash_and_the_man_page_renders_every_subcommand() {
+    let bash = mial().args(["completions", "bash"]).output().unwrap();
+    assert!(bash.status.success());
+    let script = std::env::temp_dir().join(format!("mial-completion-{}.bash", std::process::id()));
+    std::fs::write(&script, &bash.stdout).unwrap();
+    // bash itself judges the script (syntax only: -n).
+    let check = std::process::Command::new("bash").arg("-n").arg(&script).output().unwrap();
+    std::fs::remove_file(&script).unwrap();
+    assert!(check.status.success(), "{}", String::from_utf8_lossy(&check.stderr));
+    assert!(String::from_utf8_lossy(&bash.stdout).contains("rollout"), "subcommands are completed");
+
+    let man = mial().arg("man").output().unwrap();
+    assert!(man.status.success());
+    let roff = String::from_utf8(man.stdout).unwrap();
+    assert!(roff.starts_with(".ie") && roff.contains(".TH mial 1"), "{}", &roff[..roff.len().min(200)]);
+    for sub in ["inspect", "infer", "bench", "run", "soak", "record", "synth", "eval", "completions"] {
+        assert!(roff.contains(&format!("mial\\-{sub}")) || roff.contains(sub), "man page lacks {sub}");
+    }
+    // Where groff is installed, it renders the page without a warning.
+    if let Ok(mut groff) = std::process::Command::new("groff")
+        .args(["-k", "-man", "-Tutf8", "-ww", "-z"]) // -k: preconv, as man(1) runs it for UTF-8 text
+        .stdin(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+    {
+        use std::io::Write;
+        groff.stdin.take().unwrap().write_all(roff.as_bytes()).unwrap();
+        let done = groff.wait_with_output().unwrap();
+        assert!(done.status.success() && done.stderr.is_empty(), "groff: {}", String::from_utf8_lossy(&done.stderr));
+    } else {
+        eprintln!("groff not installed: the man page was checked for its sections only");
+    }
+}

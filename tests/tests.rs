@@ -13,6 +13,7 @@ mod cli;
 mod config;
 mod eval;
 mod fake_magician;
+mod fused_ops;
 mod hostile;
 mod hses;
 mod localize_kernels;

@@ -1,28 +1,42 @@
 #!/usr/bin/env bash
-# tract (as mial runs it) vs onnxruntime at 1 and 2 threads, on the same vision.onnx, in one run.
-#   models/train/compare_vision.sh [BUNDLE] [RUNS]
+# tract as mial runs it (with and without mial's fused ELU) against onnxruntime at 1 and 2
+# threads, on the same vision.onnx, in interleaved rounds of one run.
+#   models/train/compare_vision.sh [BUNDLE] [RUNS] [ROUNDS]
 # Needs the trainer's venv (models/train/requirements.txt) as $PYTHON or on PATH as python3.
 # With MIAL_MULTITHREAD_BIN set to a mial built with `--features multithread`, tract at two
-# threads (MIAL_THREADS=2) is timed in the same run too.
+# threads (MIAL_THREADS=2) is a row too, and the tract/ort_2t ratio uses it (else tract at one).
+# Prints one row per engine (median of the rounds' medians) and ends with the line
+#   ratio tract/ort_1t=R1 tract/ort_2t=R2
 set -euo pipefail
 bundle=${1:-models/paper-score-120}
-runs=${2:-200}
+runs=${2:-100}
+rounds=${3:-5}
 py=${PYTHON:-python3}
 cargo build --release --quiet
-median() { "$py" -c 'import json,sys; print(json.load(sys.stdin)["vision_ms"]["p50"])'; }
-# A discarded first run: on these shared hosts the first process after a quiet spell runs slow.
-./target/release/mial bench "$bundle" --runs "$runs" --json > /dev/null
-tract_ms=$(./target/release/mial bench "$bundle" --runs "$runs" --json | median)
-echo "tract (mial bench, 1 thread): median ${tract_ms} ms"
-# The same binary as before the heap change (src/heap.rs): freed activations go back to the
-# system each frame, as glibc does by default.
-churn_ms=$(MIAL_KEEP_HEAP=0 ./target/release/mial bench "$bundle" --runs "$runs" --json | median)
-echo "tract, MIAL_KEEP_HEAP=0 (glibc's default): median ${churn_ms} ms, kept/default heap = $("$py" -c "print(f'{$churn_ms/$tract_ms:.2f}')")"
+bench() { "$@" bench "$bundle" --runs "$runs" --json | "$py" -c 'import json,sys; print(json.load(sys.stdin)["vision_ms"]["p50"])'; }
+# A discarded first run: the first process after a quiet spell runs slow on shared hosts.
+bench ./target/release/mial > /dev/null
+declare -a fused plain churn two ort1 ort2
+for r in $(seq "$rounds"); do
+  fused+=("$(bench ./target/release/mial)")
+  plain+=("$(MIAL_FUSED_ELU=0 bench ./target/release/mial)")
+  churn+=("$(MIAL_KEEP_HEAP=0 bench ./target/release/mial)")
+  if [[ -n "${MIAL_MULTITHREAD_BIN:-}" ]]; then two+=("$(MIAL_THREADS=2 bench "$MIAL_MULTITHREAD_BIN")"); fi
+  read -r o1 o2 < <("$py" models/train/time_onnxruntime.py "$bundle" --runs "$runs" --threads 1 2 --medians)
+  ort1+=("$o1"); ort2+=("$o2")
+  echo "round $r/$rounds: tract ${fused[-1]} ms, tract unfused ${plain[-1]} ms, ort ${o1} / ${o2} ms" >&2
+done
+med() { printf '%s\n' "$@" | sort -g | awk '{a[NR]=$1} END {print (NR % 2) ? a[(NR+1)/2] : (a[NR/2] + a[NR/2+1]) / 2}'; }
+ratio() { "$py" -c "print(f'{$1 / $2:.2f}')"; }
+f=$(med "${fused[@]}"); p=$(med "${plain[@]}"); c=$(med "${churn[@]}"); o1=$(med "${ort1[@]}"); o2=$(med "${ort2[@]}")
+echo "median of $rounds interleaved rounds of $runs runs, $bundle:"
+echo "tract, 1 thread, fused ELU (mial's default): $f ms"
+echo "tract, 1 thread, tract's Elu expansion (MIAL_FUSED_ELU=0): $p ms, unfused/fused = $(ratio "$p" "$f")"
+echo "tract, 1 thread, glibc's default heap (MIAL_KEEP_HEAP=0): $c ms, default-heap/kept = $(ratio "$c" "$f")"
+t2=$f
 if [[ -n "${MIAL_MULTITHREAD_BIN:-}" ]]; then
-  tract2_ms=$(MIAL_THREADS=2 "$MIAL_MULTITHREAD_BIN" bench "$bundle" --runs "$runs" --json | median)
-  echo "tract (MIAL_THREADS=2): median ${tract2_ms} ms, 1-thread/2-thread = $("$py" -c "print(f'{$tract_ms/$tract2_ms:.2f}')")"
+  t2=$(med "${two[@]}")
+  echo "tract, 2 threads (MIAL_THREADS=2, multithread build): $t2 ms"
 fi
-"$py" models/train/time_onnxruntime.py "$bundle" --runs "$runs" --threads 1 2 --tract-ms "$tract_ms"
-if [[ -n "${MIAL_MULTITHREAD_BIN:-}" ]]; then
-  "$py" models/train/time_onnxruntime.py "$bundle" --runs "$runs" --threads 2 --tract-ms "$tract2_ms" | sed 's/^/tract at 2 threads vs /'
-fi
+echo "onnxruntime, 1 / 2 threads: $o1 / $o2 ms"
+echo "ratio tract/ort_1t=$(ratio "$f" "$o1") tract/ort_2t=$(ratio "$t2" "$o2")"

@@ -39,11 +39,15 @@ def main() -> None:
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--runs", type=int, default=200)
     ap.add_argument("--tract-ms", type=float, help="tract's median for the same graph, to print the ratio")
+    ap.add_argument("--medians", action="store_true", help="print only the medians, one per thread count")
     a = ap.parse_args()
     x = np.load(a.bundle / "golden" / "00" / "x.npy")
     for threads in a.threads:
         ms = sorted(time_session(a.bundle / "vision.onnx", x, threads, a.runs))
         med, p90 = statistics.median(ms), ms[int(0.9 * len(ms))]
+        if a.medians:
+            print(f"{med:.3f}", end=" " if threads != a.threads[-1] else "\n")
+            continue
         line = f"onnxruntime {ort.__version__} threads={threads}: median {med:.2f} ms, p90 {p90:.2f} ms"
         if a.tract_ms:
             line += f", tract/onnxruntime = {a.tract_ms / med:.2f}"

@@ -70,7 +70,7 @@ impl Graph {
         let file = spec.file.to_string();
         let onnx_err =
             |source: TractError| BundleError::Onnx { bundle: bundle.to_path_buf(), file: file.clone(), source };
-        let onnx = tract_onnx::onnx();
+        let onnx = super::fused::onnx();
         let proto = onnx.proto_model_for_read(&mut &bytes[..]).map_err(onnx_err)?;
         if let Some((tensor, location)) = proto.graph.as_ref().and_then(external_tensor) {
             return Err(BundleError::ExternalData { bundle: bundle.to_path_buf(), file, tensor, location });

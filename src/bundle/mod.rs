@@ -7,6 +7,8 @@
 
 mod files;
 #[cfg(feature = "inference")]
+pub mod fused;
+#[cfg(feature = "inference")]
 pub mod graph;
 mod manifest;
 

@@ -40,6 +40,33 @@ pub struct LocalizationReport {
     pub median_ms: f64,
 }
 
+/// `mial eval localization`: scores and prints the report (one JSON object with `json`).
+pub fn command(
+    bundle: &Path,
+    n: usize,
+    seed: u64,
+    apples: Option<usize>,
+    json: bool,
+    out: &mut impl Write,
+) -> Result<(), CliError> {
+    let r = localization(bundle, n, seed, apples, &mut std::io::stderr())?;
+    if json {
+        writeln!(out, "{}", serde_json::to_string(&r).expect("report serialises"))?;
+    } else {
+        writeln!(
+            out,
+            "{}: accuracy {:.2} % over {} scenes (seed {}), mean error {:.2} px, median {:.2} ms/scene",
+            r.bundle,
+            r.accuracy * 100.0,
+            r.n,
+            r.seed,
+            r.mean_px_error,
+            r.median_ms
+        )?;
+    }
+    Ok(())
+}
+
 /// Renders `n` test scenes of `seed` and scores the bundle in `dir` on them.
 pub fn localization(
     dir: &Path,

@@ -1,6 +1,9 @@
-//! The subcommands behind `src/main.rs`, as library functions that write to a `Write`.
+//! The command line (`args`), the one match that runs it (`dispatch`), and the subcommands
+//! behind it, as library functions that write to a `Write`; `src/main.rs` only calls `dispatch`.
 
+pub mod args;
 pub mod bench;
+pub mod dispatch;
 pub mod eval;
 pub mod infer;
 pub mod inspect;
@@ -9,6 +12,7 @@ pub mod record;
 pub mod rollout;
 pub mod run;
 pub mod soak;
+pub mod synth;
 pub mod teleop;
 
 /// Any error a subcommand reports; `main` prints it and exits non-zero.

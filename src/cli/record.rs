@@ -133,6 +133,32 @@ pub struct RecordReport {
     pub outcomes: Vec<EpisodeOutcome>,
 }
 
+/// `mial record`: records until the episodes are written or SIGINT/SIGTERM, prints a summary,
+/// and fails when fewer episodes succeeded than asked for.
+pub fn command(opts: &RecordOptions, out: &mut impl Write) -> Result<(), CliError> {
+    let quit = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, quit.clone())?;
+    }
+    let report = run(opts, &mut std::io::stderr(), &quit)?;
+    writeln!(
+        out,
+        "wrote {} {} episodes ({} frames, {} tried) to {}",
+        report.episodes,
+        report.task,
+        report.frames,
+        report.tried,
+        opts.out.display()
+    )?;
+    if report.episodes < opts.episodes {
+        return Err(CliError::Invariant {
+            run: "record",
+            what: format!("only {} of the {} episodes asked for succeeded", report.episodes, opts.episodes),
+        });
+    }
+    Ok(())
+}
+
 /// Records `opts.episodes` successful demonstrations into `opts.out`.
 pub fn run(opts: &RecordOptions, out: &mut impl Write, quit: &Arc<AtomicBool>) -> Result<RecordReport, CliError> {
     let profile = Profile::load(&super::run::find_profile(None))?;

@@ -114,6 +114,34 @@ impl Brain for Filmed {
 }
 
 /// Runs the rollouts, printing progress on `progress`.
+/// `mial eval rollout`: runs and prints the report (one JSON object with `json`).
+pub fn command(opts: &RolloutOptions, json: bool, out: &mut impl Write) -> Result<(), CliError> {
+    let r = run(opts, &mut std::io::stderr())?;
+    if json {
+        writeln!(out, "{}", serde_json::to_string(&r).expect("report serialises"))?;
+        return Ok(());
+    }
+    writeln!(
+        out,
+        "{} on {}: success {:.1} % over {} episodes (seeds {}..), {:.1} ticks/episode, {} misses, \
+         named instance chosen {:.1} % (order {}), failed episodes ended {:.0} mm short (median), \
+         median model {:.1} ms",
+        r.task,
+        r.bundle,
+        r.success_rate * 100.0,
+        r.episodes,
+        r.seed,
+        r.mean_ticks,
+        r.misses,
+        r.chose_named_instance * 100.0,
+        r.order,
+        r.median_shortfall_failed_mm,
+        r.median_vision_ms
+    )?;
+    Ok(())
+}
+
+/// Runs the episodes, writing progress to `progress`.
 pub fn run(opts: &RolloutOptions, progress: &mut dyn Write) -> Result<RolloutReport, CliError> {
     if opts.episodes == 0 {
         return Err(CliError::Usage { flag: "--episodes", why: "must be at least 1".into() });

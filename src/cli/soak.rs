@@ -127,6 +127,42 @@ fn corrupt_copy(bundle: &Path, to: &Path) -> std::io::Result<()> {
     std::fs::write(onnx, bytes)
 }
 
+/// `--faults` for `arm`: `all`, or comma-separated names of faults that arm has.
+pub fn parse_faults(s: &str, arm: SimArm) -> Result<Vec<Fault>, CliError> {
+    let known: &[Fault] = match arm {
+        SimArm::Magician => &Fault::ALL,
+        SimArm::MotoMini => &Fault::MOTOMINI,
+    };
+    if s == "all" {
+        return Ok(known.to_vec());
+    }
+    s.split(',')
+        .map(|n| {
+            Fault::from_name(n).filter(|f| known.contains(f)).ok_or_else(|| {
+                let names: Vec<&str> = known.iter().map(|f| f.name()).collect();
+                CliError::Usage {
+                    flag: "--faults",
+                    why: format!(
+                        "`{n}` is not a fault of the {}; expected `all` or some of {}",
+                        arm.name(),
+                        names.join(", ")
+                    ),
+                }
+            })
+        })
+        .collect()
+}
+
+/// `mial soak`: runs, prints the report, and fails when a safety invariant broke.
+pub fn command(opts: &SoakOptions, out: &mut impl Write) -> Result<(), CliError> {
+    let report = run(opts, out)?;
+    let bad = report.outside_box + report.panics + report.unrecovered;
+    if bad > 0 || !report.safe_end || !report.errors.is_empty() {
+        return Err(CliError::Invariant { run: "soak", what: "a safety invariant failed".into() });
+    }
+    Ok(())
+}
+
 /// Runs the soak.
 pub fn run(opts: &SoakOptions, out: &mut impl Write) -> Result<SoakReport, CliError> {
     let started = Instant::now();

@@ -94,3 +94,13 @@ pub(crate) unsafe fn localize(op: &Operands<'_>, heat: &mut [f32]) -> (f32, f32)
     // SAFETY: this function's contract is the kernel's.
     unsafe { vector::localize::<Neon>(op, heat) }
 }
+
+/// The ELU kernel on Neon.
+///
+/// # Safety
+/// The CPU must support NEON.
+#[target_feature(enable = "neon")]
+pub(crate) unsafe fn elu(x: &mut [f32], alpha: f32) {
+    // SAFETY: this function's contract is the kernel's.
+    unsafe { vector::elu::<Neon>(x, alpha) }
+}

@@ -266,6 +266,26 @@ impl Kernel {
     }
 }
 
+impl Kernel {
+    /// ELU in place over `x` with this kernel (the vision graph's fused activation,
+    /// `crate::bundle::fused`); an unsupported kernel runs the scalar reference.
+    pub fn elu(self, x: &mut [f32], alpha: f32) {
+        match self {
+            // SAFETY: `is_supported` ran the CPU feature detection for this kernel; the
+            // kernel indexes only inside `x`.
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 if self.is_supported() => unsafe { x86_avx2::elu(x, alpha) },
+            // SAFETY: as above, for AVX-512F.
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 if self.is_supported() => unsafe { x86_avx512::elu(x, alpha) },
+            // SAFETY: as above, for NEON.
+            #[cfg(target_arch = "aarch64")]
+            Kernel::Neon if self.is_supported() => unsafe { aarch64_neon::elu(x, alpha) },
+            _ => reference::elu(x, alpha),
+        }
+    }
+}
+
 /// Per-cell tables the vector kernel streams: the prior and each cell's (x, y).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CellTables {

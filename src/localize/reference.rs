@@ -34,3 +34,12 @@ pub fn localize(grid: &Grid, g: &[f32], weights: &[f32], prior: &[f32], heat: &m
     }
     (fx / total, fy / total)
 }
+
+/// ELU as ONNX defines it: `x` for `x >= 0`, `alpha · (exp(x) − 1)` below.
+pub fn elu(x: &mut [f32], alpha: f32) {
+    for v in x.iter_mut() {
+        if *v < 0.0 {
+            *v = alpha * (v.exp() - 1.0);
+        }
+    }
+}

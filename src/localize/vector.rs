@@ -105,8 +105,8 @@ unsafe impl F32Vec for Lane1 {
     }
 }
 
-/// `exp(x)` to about 2 ulp; inputs above 88 are clamped (the kernel only feeds x ≤ 0) (Cephes' expf: range reduction by ln 2, degree-5
-/// polynomial). Inputs below -87.3 are clamped, so the result never goes subnormal.
+/// `exp(x)` to about 2 ulp (Cephes' expf: range reduction by ln 2, degree-5 polynomial).
+/// Inputs are clamped to [-87.3, 88], so the result never goes subnormal or infinite.
 #[inline(always)]
 unsafe fn exp<V: F32Vec>(x: V) -> V {
     // SAFETY: the caller guarantees V's instruction set (trait contract).
@@ -224,5 +224,39 @@ pub(crate) unsafe fn localize<V: F32Vec>(op: &Operands<'_>, heat: &mut [f32]) ->
         scale_pass::<V>(heat, inv, 0, body);
         scale_pass::<Lane1>(heat, inv, body, cells);
         ((a.x + b.x) * inv, (a.y + b.y) * inv)
+    }
+}
+
+/// ELU in place, `x` if `x > 0` else `alpha · (exp(x) − 1)`, written without a branch or a
+/// lane select: `max(x, 0) + alpha · (exp(min(x, 0)) − 1)`, since `exp(0)` is exactly 1 here.
+/// x86's max/min and `f32::max` return the other operand for a NaN, so `x − x` (0, or NaN for
+/// a NaN or infinite x) is added to keep a non-finite value from turning into a finite one.
+#[inline(always)]
+unsafe fn elu_range<V: F32Vec>(x: &mut [f32], alpha: f32, start: usize, end: usize) {
+    // SAFETY: as in `logits_pass`: every load/store starts at `i` with `i + LANES <= end`.
+    unsafe {
+        let (zero, one, a) = (V::splat(0.0), V::splat(1.0), V::splat(alpha));
+        let mut i = start;
+        while i + V::LANES <= end {
+            let v = V::load(&x[i..]);
+            let neg = exp(v.min(zero)).sub(one).mul(a);
+            v.max(zero).add(neg).add(v.sub(v)).store(&mut x[i..]);
+            i += V::LANES;
+        }
+    }
+}
+
+/// The fused ELU of the vision graph (`crate::bundle::fused`) over all of `x`.
+///
+/// # Safety
+/// The CPU must support `V`'s instruction set.
+#[inline(always)]
+pub(crate) unsafe fn elu<V: F32Vec>(x: &mut [f32], alpha: f32) {
+    let body = x.len() - x.len() % V::LANES;
+    let len = x.len();
+    // SAFETY: forwarded from this function's contract; Lane1 runs on every CPU.
+    unsafe {
+        elu_range::<V>(x, alpha, 0, body);
+        elu_range::<Lane1>(x, alpha, body, len);
     }
 }

@@ -98,3 +98,13 @@ pub(crate) unsafe fn localize(op: &Operands<'_>, heat: &mut [f32]) -> (f32, f32)
     // SAFETY: this function's contract is the kernel's.
     unsafe { vector::localize::<Avx2>(op, heat) }
 }
+
+/// The ELU kernel on Avx2.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[target_feature(enable = "avx2,fma")]
+pub(crate) unsafe fn elu(x: &mut [f32], alpha: f32) {
+    // SAFETY: this function's contract is the kernel's.
+    unsafe { vector::elu::<Avx2>(x, alpha) }
+}

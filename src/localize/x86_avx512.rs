@@ -90,3 +90,13 @@ pub(crate) unsafe fn localize(op: &Operands<'_>, heat: &mut [f32]) -> (f32, f32)
     // SAFETY: this function's contract is the kernel's.
     unsafe { vector::localize::<Avx512>(op, heat) }
 }
+
+/// The ELU kernel on Avx512.
+///
+/// # Safety
+/// The CPU must support AVX512F.
+#[target_feature(enable = "avx512f")]
+pub(crate) unsafe fn elu(x: &mut [f32], alpha: f32) {
+    // SAFETY: this function's contract is the kernel's.
+    unsafe { vector::elu::<Avx512>(x, alpha) }
+}

@@ -1,4 +1,5 @@
-"""Export a bundle from a checkpoint, or an untrained fixture from a seed.
+"""Export an untrained fixture bundle from a seed (the parity and latency bundles; trained bundles
+are written by mial_train.train_localization and mial_train.train_imitation).
 
     python -m mial_train.export --fixture --prior score --size 32x48 --out ../parity-score
 """
