@@ -46,6 +46,7 @@ pub mod pipeline;
 #[cfg(feature = "inference")]
 pub mod policy;
 pub mod preprocess;
+pub mod progress;
 #[cfg(feature = "inference")]
 pub mod realtime;
 #[cfg(feature = "inference")]

@@ -126,7 +126,7 @@ fn the_control_thread_allocates_nothing_per_tick_over_the_serial_link() {
     );
     result.unwrap();
     peer.stop().unwrap();
-    assert_eq!(stats.commands, 60);
+    assert_eq!(stats.counters.commands, 60);
     assert_eq!(stats.control_allocs, 0, "allocations on the control thread after warm-up");
     // The scripted model allocates nothing, so the inference thread's count is the pipeline's
     // own hand-offs. crossbeam may grow a waker list the first time a channel blocks, which

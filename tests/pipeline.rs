@@ -94,11 +94,11 @@ fn slow_ticks() -> Script {
 fn late_decisions_are_misses_and_are_never_sent() {
     let (stats, result, world) = run(slow_ticks(), &config(12, Some(Gripper::Open)), &AtomicBool::new(false));
     result.unwrap();
-    assert_eq!(stats.ticks, 12);
+    assert_eq!(stats.counters.ticks, 12);
     // Ticks 3 and 7 were late; tick 8 began while 7 was still being decided.
-    assert_eq!(stats.misses, 3, "{stats:?}");
-    assert_eq!(stats.commands, 9);
-    assert_eq!(stats.late_discarded, 2);
+    assert_eq!(stats.counters.misses, 3, "{stats:?}");
+    assert_eq!(stats.counters.commands, 9);
+    assert_eq!(stats.counters.late_discarded, 2);
     // Every sent command moved +10 mm in x, from 220 (capped at the box's 290).
     assert_eq!(world.moves, 7);
     assert_eq!(world.tip, [290.0, 0.0, 60.0]);
@@ -108,7 +108,10 @@ fn late_decisions_are_misses_and_are_never_sent() {
 fn the_same_script_gives_the_same_run() {
     let a = run(slow_ticks(), &config(12, None), &AtomicBool::new(false));
     let b = run(slow_ticks(), &config(12, None), &AtomicBool::new(false));
-    assert_eq!((a.0.commands, a.0.misses, a.2.tip, a.2.moves), (b.0.commands, b.0.misses, b.2.tip, b.2.moves));
+    assert_eq!(
+        (a.0.counters.commands, a.0.counters.misses, a.2.tip, a.2.moves),
+        (b.0.counters.commands, b.0.counters.misses, b.2.tip, b.2.moves)
+    );
 }
 
 #[test]
@@ -123,7 +126,7 @@ fn a_random_walk_policy_never_takes_the_arm_out_of_the_box() {
     let cfg = config(300, None);
     let (stats, result, world) = run(script, &cfg, &AtomicBool::new(false));
     result.unwrap();
-    assert_eq!(stats.misses, 0);
+    assert_eq!(stats.counters.misses, 0);
     let poses = poses.lock().unwrap();
     assert_eq!(poses.len(), 300);
     assert!(poses.iter().chain([&world.tip]).all(|p| cfg.limits.contains(*p)), "left the box");
@@ -144,7 +147,7 @@ fn a_stop_request_stops_the_arm_and_leaves_the_gripper_as_configured() {
         });
         let (stats, result, world) = run(script, &config(1000, on_stop), &stop);
         result.unwrap();
-        assert_eq!(stats.ticks, 5, "stopped at the tick the flag was seen");
+        assert_eq!(stats.counters.ticks, 5, "stopped at the tick the flag was seen");
         assert_eq!(world.gripper, want);
     }
 }
@@ -175,7 +178,7 @@ fn repeated_camera_failures_stop_the_arm_with_the_gripper_open() {
     let (stats, result) = run_with(&config(50, Some(Gripper::Open)), clock, BrokenCamera, brain, &mut *s.arm);
     let e = result.unwrap_err();
     assert!(matches!(e, PipelineError::Capture(CaptureError::Timeout { .. })), "{e}");
-    assert_eq!((stats.commands, stats.errors), (0, 3));
+    assert_eq!((stats.counters.commands, stats.counters.errors), (0, 3));
     s.peer.stop().unwrap();
     let w = s.world.lock().unwrap();
     assert_eq!((w.moves, w.gripper), (0, Gripper::Open));
@@ -212,8 +215,8 @@ fn a_live_camera_faster_than_the_model_drops_stale_frames_and_counts_them() {
     );
     let (stats, result) = run_with(&config(20, None), clock, FastCamera(0), brain, &mut *s.arm);
     result.unwrap();
-    assert_eq!(stats.commands, 20);
-    assert!(stats.drops > 20, "drops {}", stats.drops);
+    assert_eq!(stats.counters.commands, 20);
+    assert!(stats.counters.drops > 20, "drops {}", stats.counters.drops);
     s.peer.stop().unwrap();
 }
 
@@ -237,7 +240,7 @@ fn an_arm_alarm_stops_the_loop_within_a_second() {
     );
     // Raised during tick 6's decision, seen by tick 7's alarm read, before its motion:
     // alarms are read every tick.
-    assert_eq!(stats.ticks, 7);
+    assert_eq!(stats.counters.ticks, 7);
     s.peer.stop().unwrap();
     assert_eq!(s.world.lock().unwrap().gripper, Gripper::Open);
 }
@@ -272,7 +275,7 @@ fn an_arm_that_answers_garbage_times_out_and_nothing_moves() {
     let (stats, result) = run_with(&config(10, Some(Gripper::Open)), clock, camera, brain, &mut arm);
     let e = result.unwrap_err();
     assert!(matches!(e, PipelineError::Robot(mial::robot::RobotError::Timeout { .. })), "{e}");
-    assert_eq!((stats.ticks, stats.commands), (0, 0));
+    assert_eq!((stats.counters.ticks, stats.counters.commands), (0, 0));
     peer.join().unwrap();
 }
 
@@ -285,7 +288,7 @@ fn an_arm_reported_outside_the_workspace_gets_no_motion() {
     let (stats, result) = run_with(&config(10, Some(Gripper::Open)), clock, s.camera, brain, &mut *s.arm);
     let e = result.unwrap_err();
     assert!(matches!(e, PipelineError::Robot(mial::robot::RobotError::OutsideWorkspace { .. })), "{e}");
-    assert_eq!(stats.commands, 0);
+    assert_eq!(stats.counters.commands, 0);
     s.peer.stop().unwrap();
     assert_eq!(s.world.lock().unwrap().moves, 0);
 }
@@ -346,7 +349,7 @@ fn with_reconnect_a_pulled_cable_holds_the_arm_and_the_loop_resumes_when_it_is_b
     cfg.reconnect = true;
     let moves_at_unplug = Arc::new(std::sync::atomic::AtomicU64::new(0));
     let (w, at) = (world.clone(), moves_at_unplug.clone());
-    let mut status = |s: &Stats| match s.ticks {
+    let mut status = |s: &Stats| match s.counters.ticks {
         8 => {
             unplugged.store(true, std::sync::atomic::Ordering::Release);
             at.store(w.lock().unwrap().moves, std::sync::atomic::Ordering::Release);
@@ -369,9 +372,9 @@ fn with_reconnect_a_pulled_cable_holds_the_arm_and_the_loop_resumes_when_it_is_b
     );
     result.unwrap();
     peer.stop().unwrap();
-    assert_eq!((stats.link_faults, stats.recoveries), (1, 1), "{stats:?}");
+    assert_eq!((stats.counters.link_faults, stats.counters.recoveries), (1, 1), "{stats:?}");
     // Unplugged after tick 7, back after tick 14: tick 8 faults, 9..=14 stay down, 15 reconnects.
-    assert_eq!(stats.recovery_ticks_max, 7);
-    assert_eq!(stats.commands, 30 - 7);
+    assert_eq!(stats.counters.recovery_ticks_max, 7);
+    assert_eq!(stats.counters.commands, 30 - 7);
     assert!(cfg.limits.contains(world.lock().unwrap().tip));
 }

@@ -59,7 +59,11 @@ fn a_swap_under_the_running_loop_misses_no_deadline() {
     result.unwrap();
     loader.join().unwrap();
     peer.stop().unwrap();
-    assert_eq!((stats.ticks, stats.misses, stats.swaps, stats.generation), (80, 0, 1, 1), "{stats:?}");
+    assert_eq!(
+        (stats.counters.ticks, stats.counters.misses, stats.counters.swaps, stats.generation),
+        (80, 0, 1, 1),
+        "{stats:?}"
+    );
     assert!(stats.swap_time.max() > Duration::ZERO);
 }
 

@@ -214,7 +214,9 @@ fn record_expert(
         append: false,
         arm: SimArm::Magician,
     };
-    let report = record::run(&opts, &mut Vec::new(), &Arc::new(AtomicBool::new(false))).unwrap();
+    let report =
+        record::run(&opts, &mut Vec::new(), &mial::progress::Progress::hidden(), &Arc::new(AtomicBool::new(false)))
+            .unwrap();
     let meta = serde_json::from_slice(&std::fs::read(dir.path().join("meta.json")).unwrap()).unwrap();
     (dir, report, meta)
 }
@@ -233,11 +235,15 @@ fn rollout_opts(task: Task, bundle: &str, episodes: usize, order: Option<Order>)
 
 #[test]
 fn a_rollout_refuses_a_bundle_that_cannot_drive_the_arm() {
-    let e = rollout::run(&rollout_opts(Task::Reach, "loc-score-n32", 1, None), &mut Vec::new()).unwrap_err();
+    let e = rollout::run(&rollout_opts(Task::Reach, "loc-score-n32", 1, None), &mial::progress::Progress::hidden())
+        .unwrap_err();
     let msg = e.to_string();
     assert!(msg.contains("loc-score-n32") && msg.contains("dx, dy, dz and gripper"), "{msg}");
-    let e = rollout::run(&rollout_opts(Task::Reach, "loc-fc-n32", 1, Some(Order::ColumnMajor)), &mut Vec::new())
-        .unwrap_err();
+    let e = rollout::run(
+        &rollout_opts(Task::Reach, "loc-fc-n32", 1, Some(Order::ColumnMajor)),
+        &mial::progress::Progress::hidden(),
+    )
+    .unwrap_err();
     assert!(e.to_string().starts_with("--order"), "{e}");
 }
 
@@ -249,7 +255,7 @@ fn a_failed_rollout_leaves_its_frames_and_a_tick_log_that_replays_the_arm() {
         record_frames: Some(dir.path().to_path_buf()),
         ..rollout_opts(Task::Reach, "parity-score", 1, None)
     };
-    let report = rollout::run(&opts, &mut Vec::new()).unwrap();
+    let report = rollout::run(&opts, &mial::progress::Progress::hidden()).unwrap();
     let out = &report.outcomes[0];
     assert!(!out.success && out.ticks == Task::Reach.max_ticks(), "{out:?}");
     let film = dir.path().join("reach-seed-1000");
@@ -344,17 +350,23 @@ fn a_recording_is_never_mixed_refused_unless_appending_and_append_continues_it()
     let quit = Arc::new(AtomicBool::new(false));
     let before = std::fs::read(dir.path().join("ep-000/states.npy")).unwrap();
     // Without --append: refused before any episode runs, nothing touched.
-    let e = record::run(&opts(false, 5, (96, 96)), &mut Vec::new(), &quit).unwrap_err().to_string();
+    let e = record::run(&opts(false, 5, (96, 96)), &mut Vec::new(), &mial::progress::Progress::hidden(), &quit)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("--append") && e.contains(&dir.path().display().to_string()), "{e}");
     assert_eq!(std::fs::read(dir.path().join("ep-000/states.npy")).unwrap(), before);
     // Another camera, or a layout already there: refused.
-    let e = record::run(&opts(true, 5, (64, 64)), &mut Vec::new(), &quit).unwrap_err().to_string();
+    let e = record::run(&opts(true, 5, (64, 64)), &mut Vec::new(), &mial::progress::Progress::hidden(), &quit)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("camera") && e.contains("meta.json"), "{e}");
-    let e = record::run(&opts(true, 0, (96, 96)), &mut Vec::new(), &quit).unwrap_err().to_string();
+    let e = record::run(&opts(true, 0, (96, 96)), &mut Vec::new(), &mial::progress::Progress::hidden(), &quit)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("--seed") && e.contains("layout 0"), "{e}");
     // A half-written episode left by an interruption is not an episode.
     std::fs::create_dir(dir.path().join("ep-001.partial")).unwrap();
-    let r = record::run(&opts(true, 5, (96, 96)), &mut Vec::new(), &quit).unwrap();
+    let r = record::run(&opts(true, 5, (96, 96)), &mut Vec::new(), &mial::progress::Progress::hidden(), &quit).unwrap();
     assert_eq!(r.episodes, 1);
     let after: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.path().join("meta.json")).unwrap()).unwrap();

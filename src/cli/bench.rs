@@ -14,6 +14,7 @@ use crate::engine::Engine;
 use crate::golden::load_cases;
 use crate::localize::Kernel;
 use crate::policy::Sampling;
+use crate::progress::Progress;
 
 fn percentile(sorted: &[Duration], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize].as_secs_f64() * 1e3
@@ -33,6 +34,8 @@ pub fn run(dir: &Path, runs: usize, json: bool, out: &mut impl Write) -> Result<
     let state = case.state.clone().unwrap_or_else(|| vec![0.0; bundle.manifest.state_layout.len()]);
     let mut engine = Engine::new(bundle, kernel, Sampling::Greedy);
     let mut stages: [Vec<Duration>; 5] = Default::default();
+    let total = (runs + runs / 10) as u64;
+    let progress = if json { Progress::hidden() } else { Progress::new(total, "bench steps") };
     for i in 0..runs + runs / 10 {
         let t = engine.step(&case.rgb, case.width, case.height, &state)?.timings;
         if i >= runs / 10 {
@@ -40,13 +43,9 @@ pub fn run(dir: &Path, runs: usize, json: bool, out: &mut impl Write) -> Result<
                 v.push(d);
             }
         }
-        if !json && i % 20 == 0 {
-            eprint!("\rbench: {}/{}", i + 1, runs + runs / 10);
-        }
+        progress.inc();
     }
-    if !json {
-        eprintln!();
-    }
+    progress.finish();
     let names = ["preprocess", "vision", "localize", "policy", "total"];
     let mut doc = serde_json::Map::new();
     for (name, v) in names.iter().zip(stages.iter_mut()) {

@@ -10,6 +10,7 @@ use crate::bundle::Bundle;
 use crate::engine::Engine;
 use crate::localize::Kernel;
 use crate::policy::Sampling;
+use crate::progress::Progress;
 use crate::synth::{Renderer, SceneSpec, Split};
 
 /// (dx, dy) in pixels and the model-path time of one scene.
@@ -49,7 +50,8 @@ pub fn command(
     json: bool,
     out: &mut impl Write,
 ) -> Result<(), CliError> {
-    let r = localization(bundle, n, seed, apples, &mut std::io::stderr())?;
+    let progress = if json { Progress::hidden() } else { Progress::new(n as u64, "eval scenes") };
+    let r = localization(bundle, n, seed, apples, &progress)?;
     if json {
         writeln!(out, "{}", serde_json::to_string(&r).expect("report serialises"))?;
     } else {
@@ -73,7 +75,7 @@ pub fn localization(
     n: usize,
     seed: u64,
     apples: Option<usize>,
-    progress: &mut dyn Write,
+    progress: &Progress,
 ) -> Result<LocalizationReport, CliError> {
     if !(1..=MAX_SCENES).contains(&n) {
         return Err(CliError::Usage { flag: "--n", why: format!("is {n}; allowed 1 to {MAX_SCENES}") });
@@ -130,7 +132,7 @@ pub fn localization(
             .collect();
         while handles.iter().any(|h| !h.is_finished()) {
             let d = done.load(std::sync::atomic::Ordering::Relaxed);
-            let _ = write!(progress, "\reval {}: {d}/{n}", dir.display());
+            progress.set_position(d as u64);
             std::thread::sleep(Duration::from_millis(200));
         }
         handles.into_iter().map(|h| h.join().expect("eval thread panicked")).collect()
@@ -146,8 +148,8 @@ pub fn localization(
             times.push(t);
         }
     }
-    write!(progress, "\reval {}: {n}/{n}", dir.display())?;
-    writeln!(progress)?;
+    progress.set_position(n as u64);
+    progress.finish();
     times.sort();
     Ok(LocalizationReport {
         bundle: dir.display().to_string(),

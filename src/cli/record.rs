@@ -33,6 +33,7 @@ use crate::clock::{Clock, FastClock, RealClock};
 use crate::config::Profile;
 use crate::engine::StepError;
 use crate::pipeline::{Brain, Decision};
+use crate::progress::Progress;
 use crate::sim::episode::{self, EpisodeOutcome, EpisodeSpec, ExpertBrain};
 use crate::sim::task::{Task, TASK_VIEW};
 use crate::sim::{SharedWorld, OBJECT_HEIGHT_MM};
@@ -140,7 +141,9 @@ pub fn command(opts: &RecordOptions, out: &mut impl Write) -> Result<(), CliErro
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, quit.clone())?;
     }
-    let report = run(opts, &mut std::io::stderr(), &quit)?;
+    let progress =
+        if opts.teleop { Progress::hidden() } else { Progress::new(opts.episodes as u64, "record episodes") };
+    let report = run(opts, &mut std::io::stderr(), &progress, &quit)?;
     writeln!(
         out,
         "wrote {} {} episodes ({} frames, {} tried) to {}",
@@ -159,8 +162,14 @@ pub fn command(opts: &RecordOptions, out: &mut impl Write) -> Result<(), CliErro
     Ok(())
 }
 
-/// Records `opts.episodes` successful demonstrations into `opts.out`.
-pub fn run(opts: &RecordOptions, out: &mut impl Write, quit: &Arc<AtomicBool>) -> Result<RecordReport, CliError> {
+/// Records `opts.episodes` successful demonstrations into `opts.out`: the scripted expert's
+/// episodes are shown on `progress`, a person's (`--teleop`) on `out`, line by line.
+pub fn run(
+    opts: &RecordOptions,
+    out: &mut impl Write,
+    progress: &Progress,
+    quit: &Arc<AtomicBool>,
+) -> Result<RecordReport, CliError> {
     let profile = Profile::load(&super::run::find_profile(None))?;
     let grid = (opts.camera.1 / 4, opts.camera.0 / 4);
     let earlier = existing(opts, &profile, grid)?;
@@ -212,21 +221,27 @@ pub fn run(opts: &RecordOptions, out: &mut impl Write, quit: &Arc<AtomicBool>) -
             // After every episode: an interrupted recording lists exactly its whole episodes.
             write_meta(opts, &profile, grid, &earlier, &report)?;
         }
-        write!(
-            out,
-            "\rrecord {}: {}/{} episodes ({} tried, {} frames; last: {} in {} ticks)\x1b[K{}",
-            opts.task.name(),
-            report.episodes,
-            opts.episodes,
-            report.tried,
-            report.frames,
-            if outcome.success { "done" } else { "failed" },
-            outcome.ticks,
-            if opts.teleop { "\r\n" } else { "" }
-        )?;
-        out.flush()?;
+        let last = if outcome.success { "done" } else { "failed" };
+        progress.set_position(report.episodes as u64);
+        progress.set_message(format!(
+            "{} tried, {} frames; last: {last} in {} ticks",
+            report.tried, report.frames, outcome.ticks
+        ));
+        if opts.teleop {
+            write!(
+                out,
+                "record {}: {}/{} episodes ({} tried, {} frames; last: {last} in {} ticks)\r\n",
+                opts.task.name(),
+                report.episodes,
+                opts.episodes,
+                report.tried,
+                report.frames,
+                outcome.ticks,
+            )?;
+            out.flush()?;
+        }
     }
-    writeln!(out)?;
+    progress.finish();
     write_meta(opts, &profile, grid, &earlier, &report)?;
     Ok(report)
 }

@@ -15,6 +15,7 @@ use crate::config::Profile;
 use crate::engine::StepError;
 use crate::localize::{Kernel, Order};
 use crate::pipeline::{Brain, Decision, EngineBrain, SharedBrain};
+use crate::progress::Progress;
 use crate::robot::Gripper;
 use crate::sim::episode::{self, EpisodeOutcome, EpisodeSpec};
 use crate::sim::task::Task;
@@ -116,7 +117,8 @@ impl Brain for Filmed {
 /// Runs the rollouts, printing progress on `progress`.
 /// `mial eval rollout`: runs and prints the report (one JSON object with `json`).
 pub fn command(opts: &RolloutOptions, json: bool, out: &mut impl Write) -> Result<(), CliError> {
-    let r = run(opts, &mut std::io::stderr())?;
+    let progress = if json { Progress::hidden() } else { Progress::new(opts.episodes as u64, "rollout episodes") };
+    let r = run(opts, &progress)?;
     if json {
         writeln!(out, "{}", serde_json::to_string(&r).expect("report serialises"))?;
         return Ok(());
@@ -141,8 +143,8 @@ pub fn command(opts: &RolloutOptions, json: bool, out: &mut impl Write) -> Resul
     Ok(())
 }
 
-/// Runs the episodes, writing progress to `progress`.
-pub fn run(opts: &RolloutOptions, progress: &mut dyn Write) -> Result<RolloutReport, CliError> {
+/// Runs the episodes, showing them on `progress`.
+pub fn run(opts: &RolloutOptions, progress: &Progress) -> Result<RolloutReport, CliError> {
     if opts.episodes == 0 {
         return Err(CliError::Usage { flag: "--episodes", why: "must be at least 1".into() });
     }
@@ -183,9 +185,10 @@ pub fn run(opts: &RolloutOptions, progress: &mut dyn Write) -> Result<RolloutRep
         }
         outcomes.push(outcome);
         let ok = outcomes.iter().filter(|o| o.success).count();
-        write!(progress, "\rrollout {}: {}/{} episodes, {ok} succeeded", opts.task.name(), i + 1, opts.episodes)?;
+        progress.set_message(format!("{ok} succeeded"));
+        progress.inc();
     }
-    writeln!(progress)?;
+    progress.finish();
     Ok(summarise(opts, order, outcomes))
 }
 

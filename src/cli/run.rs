@@ -105,7 +105,7 @@ pub fn run(opts: &RunOptions, out: &mut impl Write) -> Result<(), CliError> {
     let json = opts.json;
     let mut first_command = None;
     let mut status = |s: &Stats| {
-        if s.commands > 0 && first_command.is_none() {
+        if s.counters.commands > 0 && first_command.is_none() {
             first_command = Some(started.elapsed());
         }
         if !json && last_print.elapsed().as_millis() >= 250 {
@@ -113,11 +113,11 @@ pub fn run(opts: &RunOptions, out: &mut impl Write) -> Result<(), CliError> {
             let e2e = s.histogram(Stage::EndToEnd);
             eprint!(
                 "\rtick {:>6}  sent {:>6}  misses {:>4}  drops {:>4}  errors {:>3}  end-to-end p50 {:6.1} ms  p99 {:6.1} ms ",
-                s.ticks,
-                s.commands,
-                s.misses,
-                s.drops,
-                s.errors,
+                s.counters.ticks,
+                s.counters.commands,
+                s.counters.misses,
+                s.counters.drops,
+                s.counters.errors,
                 e2e.p50().as_secs_f64() * 1e3,
                 e2e.p99().as_secs_f64() * 1e3
             );
@@ -151,15 +151,15 @@ pub fn run(opts: &RunOptions, out: &mut impl Write) -> Result<(), CliError> {
         writeln!(
             out,
             "ticks {}  commands {}  motions {}  misses {}  queue-full holds {}  drops {}  late decisions discarded {}  errors {}  swaps {}",
-            report.ticks,
-            report.commands,
-            report.motions,
-            report.misses,
-            report.queue_full,
-            report.drops,
-            report.late_discarded,
-            report.errors,
-            report.swaps
+            report.counters.ticks,
+            report.counters.commands,
+            report.counters.motions,
+            report.counters.misses,
+            report.counters.queue_full,
+            report.counters.drops,
+            report.counters.late_discarded,
+            report.counters.errors,
+            report.counters.swaps
         )?;
         writeln!(out, "{:<11} {:>7} {:>10} {:>10} {:>10}", "stage", "count", "p50 ms", "p99 ms", "max ms")?;
         for s in &report.stages {

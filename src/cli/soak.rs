@@ -15,6 +15,7 @@ use crate::clock::FastClock;
 use crate::config::Profile;
 use crate::localize::Kernel;
 use crate::pipeline::{self, LoopConfig, PipelineError, SharedBrain, Stats};
+use crate::progress::Progress;
 use crate::robot::arm::Effector;
 use crate::robot::{Arm, ArmDriver, DobotProtocol, Gripper, Link, RobotError};
 use crate::safety::Limits;
@@ -166,6 +167,7 @@ pub fn command(opts: &SoakOptions, out: &mut impl Write) -> Result<(), CliError>
 /// Runs the soak.
 pub fn run(opts: &SoakOptions, out: &mut impl Write) -> Result<SoakReport, CliError> {
     let started = Instant::now();
+    let progress = if opts.json { Progress::hidden() } else { Progress::new(opts.ticks, "soak ticks") };
     let profile = Profile::load(&super::run::find_profile(None))?;
     let limits = profile.limits();
     let manifest = crate::bundle::Manifest::load(&opts.bundle)?;
@@ -219,9 +221,9 @@ pub fn run(opts: &SoakOptions, out: &mut impl Write) -> Result<SoakReport, CliEr
         let mut entered = None;
         let commands_before = last_commands_total;
         let mut status = |s: &Stats| {
-            let t = base + s.ticks;
+            let t = base + s.counters.ticks;
             tick.store(t, Ordering::Release);
-            let total = commands_before + s.commands;
+            let total = commands_before + s.counters.commands;
             // A command this tick settles every window that has ended.
             if total > last_commands_total {
                 while let Some(win) = plan.windows.get(next_window).filter(|w| w.end <= t) {
@@ -263,13 +265,13 @@ pub fn run(opts: &SoakOptions, out: &mut impl Write) -> Result<SoakReport, CliEr
                     }
                 }
             }
-            if !opts.json && s.ticks.is_multiple_of(200) {
-                eprint!(
-                    "\rsoak: tick {t}/{}  commands {total}  misses {}  faults open: {:<16}",
-                    opts.ticks,
-                    s.misses,
+            if s.counters.ticks.is_multiple_of(200) {
+                progress.set_position(t);
+                progress.set_message(format!(
+                    "commands {total}  misses {}  faults open: {}",
+                    s.counters.misses,
                     plan.active().map_or("none", Fault::name)
-                );
+                ));
             }
         };
         let (stats, result) = pipeline::run(
@@ -282,13 +284,13 @@ pub fn run(opts: &SoakOptions, out: &mut impl Write) -> Result<SoakReport, CliEr
             &stop,
             &mut status,
         );
-        report.commands += stats.commands;
-        report.misses += stats.misses;
-        report.queue_full += stats.queue_full;
-        report.cut_late += stats.cut_late;
-        report.link_faults += stats.link_faults;
-        report.recoveries += stats.recoveries;
-        base += stats.ticks.max(1);
+        report.commands += stats.counters.commands;
+        report.misses += stats.counters.misses;
+        report.queue_full += stats.counters.queue_full;
+        report.cut_late += stats.counters.cut_late;
+        report.link_faults += stats.counters.link_faults;
+        report.recoveries += stats.counters.recoveries;
+        base += stats.counters.ticks.max(1);
         match result {
             Ok(()) => {}
             Err(PipelineError::Robot(
@@ -314,9 +316,7 @@ pub fn run(opts: &SoakOptions, out: &mut impl Write) -> Result<SoakReport, CliEr
             Err(e) => report.errors.push(format!("tick {base}: {e}")),
         }
     }
-    if !opts.json {
-        eprintln!();
-    }
+    progress.finish();
     std::thread::sleep(Duration::from_millis(300)); // let a last swap check finish
     let peer_stats = peer.stop()?;
     report.outside_box = peer_stats.outside_box;

@@ -4,6 +4,7 @@ use std::io::Write;
 use std::path::Path;
 
 use super::CliError;
+use crate::progress::Progress;
 use crate::synth::{Renderer, SceneSpec, Split};
 
 /// Most image bytes `mial synth` renders in one data set (it holds them in memory).
@@ -45,7 +46,15 @@ pub fn command(opts: &SynthOptions<'_>, out: &mut impl Write) -> Result<(), CliE
     }
     super::paths::output_dir("--out", opts.out)?;
     let renderer = Renderer::new(spec);
-    crate::synth::write::dataset(&renderer, opts.split, n, opts.seed, opts.out, opts.png, &mut std::io::stderr())?;
+    crate::synth::write::dataset(
+        &renderer,
+        opts.split,
+        n,
+        opts.seed,
+        opts.out,
+        opts.png,
+        &Progress::new(n as u64, &format!("synth {}", opts.split.name())),
+    )?;
     writeln!(out, "wrote {n} {} scenes to {}", opts.split.name(), opts.out.display())?;
     Ok(())
 }

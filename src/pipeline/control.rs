@@ -70,9 +70,9 @@ impl<'a> Control<'a> {
     ) -> Result<(), PipelineError> {
         while self.config.ticks.is_none_or(|n| self.tick < n) && !stop.load(Ordering::Acquire) {
             let end = self.tick(stats)?;
-            stats.ticks += 1;
+            stats.counters.ticks += 1;
             if end == TickEnd::Done {
-                stats.drops = self.wires.drops.load(Ordering::Acquire);
+                stats.counters.drops = self.wires.drops.load(Ordering::Acquire);
             }
             status(stats);
             self.tick += 1;
@@ -119,7 +119,7 @@ impl<'a> Control<'a> {
             };
             let Some(o) = got else { break };
             stats.record(Stage::Inference, o.turn);
-            stats.late_discarded += 1;
+            stats.counters.late_discarded += 1;
             if o.tick == owed {
                 self.in_flight = None;
                 break;
@@ -132,13 +132,13 @@ impl<'a> Control<'a> {
         let Some(since) = self.link_down_since else { return Ok(true) };
         match self.arm.reconnect() {
             Ok(()) => {
-                stats.recoveries += 1;
-                stats.recovery_ticks_max = stats.recovery_ticks_max.max(self.tick - since);
+                stats.counters.recoveries += 1;
+                stats.counters.recovery_ticks_max = stats.counters.recovery_ticks_max.max(self.tick - since);
                 self.link_down_since = None;
                 Ok(true)
             }
             Err(e) if e.is_link_fault() => {
-                stats.link_down_ticks += 1;
+                stats.counters.link_down_ticks += 1;
                 Ok(false)
             }
             Err(e) => Err(e.into()),
@@ -153,7 +153,7 @@ impl<'a> Control<'a> {
             Err(e) if self.config.reconnect && e.is_link_fault() => {
                 let _ = self.arm.stop(None);
                 self.link_down_since = Some(self.tick);
-                stats.link_faults += 1;
+                stats.counters.link_faults += 1;
                 Ok(None)
             }
             Err(e) => Err(e.into()),
@@ -213,12 +213,12 @@ impl<'a> Control<'a> {
                 Ok(Some((d, first_of_new_model)))
             }
             Ok(_) => {
-                stats.late_discarded += 1;
+                stats.counters.late_discarded += 1;
                 Ok(None)
             }
             Err(e) => {
                 self.consecutive_errors += 1;
-                stats.errors += 1;
+                stats.counters.errors += 1;
                 if self.consecutive_errors < self.config.max_consecutive_errors {
                     return Ok(None);
                 }
@@ -240,7 +240,7 @@ impl<'a> Control<'a> {
     ) -> Result<bool, PipelineError> {
         let t1 = self.clock.now();
         let Some((d, first_of_new_model)) = decided else {
-            stats.misses += 1;
+            stats.counters.misses += 1;
             let held = self.arm.hold();
             return Ok(self.absorb(held, stats)?.is_some());
         };
@@ -250,14 +250,14 @@ impl<'a> Control<'a> {
         match self.absorb(sent, stats)? {
             None => return Ok(false),
             Some(StepSent::Sent { moved }) => {
-                stats.commands += 1;
-                stats.motions += u64::from(moved);
+                stats.counters.commands += 1;
+                stats.counters.motions += u64::from(moved);
             }
-            Some(StepSent::Cut) => stats.cut_late += 1,
-            Some(StepSent::QueueFull) => stats.queue_full += 1,
+            Some(StepSent::Cut) => stats.counters.cut_late += 1,
+            Some(StepSent::QueueFull) => stats.counters.queue_full += 1,
         }
         if let Some(asked) = first_of_new_model {
-            stats.swaps += 1;
+            stats.counters.swaps += 1;
             stats.swap_time.record(asked.elapsed());
         }
         stats.record(Stage::Command, self.clock.now() - t1);
@@ -270,8 +270,8 @@ impl<'a> Control<'a> {
         let behind = ((self.clock.now() - self.start).as_nanos() / self.config.period.as_nanos()) as u64;
         if behind > self.tick {
             let skipped = behind - self.tick;
-            stats.misses += skipped;
-            stats.ticks += skipped;
+            stats.counters.misses += skipped;
+            stats.counters.ticks += skipped;
             self.tick = behind;
         }
     }
@@ -295,7 +295,7 @@ fn wait_outcome(
             Some(o) if o.tick == tick => return Some(o),
             Some(o) => {
                 stats.record(Stage::Inference, o.turn);
-                stats.late_discarded += 1;
+                stats.counters.late_discarded += 1;
             }
             None => return None,
         }

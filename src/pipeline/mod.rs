@@ -187,6 +187,6 @@ pub fn run(
     if capture.join().is_err() {
         result = result.and(Err(PipelineError::Panicked("capture")));
     }
-    stats.drops = drops.load(Ordering::Acquire);
+    stats.counters.drops = drops.load(Ordering::Acquire);
     (stats, result)
 }

@@ -60,11 +60,9 @@ impl Stage {
     }
 }
 
-/// Counters and histograms of one run.
-#[derive(Debug, Clone)]
-pub struct Stats {
-    /// Tick period.
-    pub period: Duration,
+/// The counts of one run: what `Stats` accumulates and `Report` prints, written once.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Counters {
     /// Ticks run (including skipped ones).
     pub ticks: u64,
     /// Ticks whose command was sent (a zero move included: the decision was to stay).
@@ -84,11 +82,6 @@ pub struct Stats {
     /// Steps cut short because the tick ended before all their packets were written (after
     /// a slow reply): the rest was not sent, as it would have been late.
     pub cut_late: u64,
-    /// Allocations on the control thread after warm-up (hand-written stages: safety,
-    /// encoding, serial I/O, histograms).
-    pub control_allocs: u64,
-    /// Allocations on the inference thread after warm-up (tract, plus preprocess and localizer).
-    pub inference_allocs: u64,
     /// Models swapped in (counted at the new model's first command).
     pub swaps: u64,
     /// Link faults (with `reconnect`): port errors, missing or garbled replies.
@@ -99,6 +92,20 @@ pub struct Stats {
     pub recoveries: u64,
     /// Most ticks from a link fault to its reconnect.
     pub recovery_ticks_max: u64,
+}
+
+/// Counters and histograms of one run.
+#[derive(Debug, Clone)]
+pub struct Stats {
+    /// Tick period.
+    pub period: Duration,
+    /// The run's counts.
+    pub counters: Counters,
+    /// Allocations on the control thread after warm-up (hand-written stages: safety,
+    /// encoding, serial I/O, histograms).
+    pub control_allocs: u64,
+    /// Allocations on the inference thread after warm-up (tract, plus preprocess and localizer).
+    pub inference_allocs: u64,
     /// Generation of the model that decided last (0 = the first).
     pub generation: u64,
     /// Swap request → first command from the new model.
@@ -111,22 +118,9 @@ impl Stats {
     pub fn new(period: Duration) -> Stats {
         Stats {
             period,
-            ticks: 0,
-            commands: 0,
-            motions: 0,
-            misses: 0,
-            queue_full: 0,
-            drops: 0,
-            late_discarded: 0,
-            errors: 0,
-            cut_late: 0,
+            counters: Counters::default(),
             control_allocs: 0,
             inference_allocs: 0,
-            swaps: 0,
-            link_faults: 0,
-            link_down_ticks: 0,
-            recoveries: 0,
-            recovery_ticks_max: 0,
             generation: 0,
             swap_time: Histogram::new(),
             histograms: std::array::from_fn(|_| Histogram::new()),
@@ -153,22 +147,10 @@ impl Stats {
 
     /// A summary for printing.
     pub fn report(&self, warmup_ticks: u64) -> Report {
-        let counted = self.ticks.saturating_sub(warmup_ticks).max(1) as f64;
+        let counted = self.counters.ticks.saturating_sub(warmup_ticks).max(1) as f64;
         Report {
-            ticks: self.ticks,
-            commands: self.commands,
-            motions: self.motions,
-            misses: self.misses,
-            queue_full: self.queue_full,
-            drops: self.drops,
-            late_discarded: self.late_discarded,
-            errors: self.errors,
-            cut_late: self.cut_late,
+            counters: self.counters,
             period_ms: ms(self.period),
-            swaps: self.swaps,
-            link_faults: self.link_faults,
-            recoveries: self.recoveries,
-            recovery_ticks_max: self.recovery_ticks_max,
             swap_ms_max: ms(self.swap_time.max()),
             control_allocs_per_tick: self.control_allocs as f64 / counted,
             inference_allocs_per_tick: self.inference_allocs as f64 / counted,
@@ -211,34 +193,11 @@ pub struct StageReport {
 /// The end-of-run summary (`mial run --json` prints it).
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Report {
-    /// Ticks run.
-    pub ticks: u64,
-    /// Commands sent (ticks that decided in time, a zero move included).
-    pub commands: u64,
-    /// Motions queued on the arm (non-zero moves).
-    pub motions: u64,
-    /// Deadline misses (held ticks).
-    pub misses: u64,
-    /// Holds because the arm's queue was full.
-    pub queue_full: u64,
-    /// Stale frames dropped.
-    pub drops: u64,
-    /// Late decisions thrown away.
-    pub late_discarded: u64,
-    /// Failed ticks (model or camera).
-    pub errors: u64,
-    /// Steps cut short at the end of their tick (the rest would have been late).
-    pub cut_late: u64,
+    /// The run's counts (flattened: the JSON keeps one level).
+    #[serde(flatten)]
+    pub counters: Counters,
     /// Tick period, ms.
     pub period_ms: f64,
-    /// Models swapped in.
-    pub swaps: u64,
-    /// Link faults.
-    pub link_faults: u64,
-    /// Reconnects.
-    pub recoveries: u64,
-    /// Most ticks from a link fault to its reconnect.
-    pub recovery_ticks_max: u64,
     /// Longest swap (request → first command of the new model), ms.
     pub swap_ms_max: f64,
     /// Mean allocations per tick on the control thread after warm-up.

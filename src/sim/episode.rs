@@ -160,9 +160,9 @@ pub fn run(
     Ok(EpisodeOutcome {
         seed: spec.seed,
         success,
-        ticks: stats.ticks,
-        commands: stats.commands,
-        misses: stats.misses,
+        ticks: stats.counters.ticks,
+        commands: stats.counters.commands,
+        misses: stats.counters.misses,
         outside_box: peer_stats.outside_box,
         target,
         engaged: spec.task.engaged(&w, &objects),

@@ -2,7 +2,7 @@
 //! pixels), `apples.npy` (uint8 N) and `meta.json` (split, seed, geometry).
 
 use std::fs::File;
-use std::io::{self, BufWriter, Write};
+use std::io::{self, BufWriter};
 use std::path::Path;
 
 use npyz::WriterBuilder;
@@ -31,7 +31,7 @@ pub fn dataset(
     seed: u64,
     out: &Path,
     pngs: usize,
-    progress: &mut dyn Write,
+    progress: &crate::progress::Progress,
 ) -> io::Result<()> {
     std::fs::create_dir_all(out)?;
     let spec = renderer.spec();
@@ -52,10 +52,10 @@ pub fn dataset(
                 .map_err(io::Error::other)?;
         }
         if i % 256 == 0 || i + 1 == n {
-            write!(progress, "\rsynth {}: {}/{n}", split.name(), i + 1)?;
+            progress.set_position(i as u64 + 1);
         }
     }
-    writeln!(progress)?;
+    progress.finish();
     let (n64, s64) = (n as u64, side as u64);
     npy(&out.join("images.npy"), &[n64, s64, s64, 3], pixels)?;
     npy(&out.join("labels.npy"), &[n64, 2], labels)?;
