@@ -55,26 +55,26 @@ class NormalisedPolicy(Policy):
 
 
 def load(data: Path):
-    meta = json.loads((data / "meta.json").read_text())
-    eps = sorted(p for p in data.iterdir() if p.is_dir() and p.name.startswith("ep-"))
-    if not eps:
-        sys.exit(f"{data}: no ep-NNN directories (record them with `mial record`)")
-    images, states, actions, targets, episode = [], [], [], [], []
-    for i, ep in enumerate(eps):
-        im = np.load(ep / "images.npy")
-        images.append(im)
-        states.append(np.load(ep / "states.npy"))
-        actions.append(np.load(ep / "actions.npy"))
-        targets.append(np.load(ep / "targets.npy"))
-        episode.append(np.full(len(im), i))
-    raw = np.concatenate(images)
+    """A `mial record` directory, or `lerobot:PATH` (a LeRobotDataset, mial_train.lerobot)."""
+    if str(data).startswith("lerobot:"):
+        from . import lerobot
+
+        raw, states, a, targets, episode, meta = lerobot.load(Path(str(data)[len("lerobot:"):]))
+        n_eps = len(np.unique(episode))
+    else:
+        meta = json.loads((data / "meta.json").read_text())
+        eps = sorted(p for p in data.iterdir() if p.is_dir() and p.name.startswith("ep-") and "." not in p.name)
+        if not eps:
+            sys.exit(f"{data}: no ep-NNN directories (record them with `mial record`)")
+        arrays = [[np.load(ep / f"{k}.npy") for ep in eps] for k in ("images", "states", "actions", "targets")]
+        raw, states, a, targets = (np.concatenate(v) for v in arrays)
+        n_eps = len(eps)
     x = (raw.astype(np.float32) / 255.0 - np.asarray(MEAN, np.float32)) / np.asarray(STD, np.float32)
     x = torch.from_numpy(np.ascontiguousarray(x.transpose(0, 3, 1, 2)))
-    c = torch.from_numpy(np.concatenate(states)).float()
-    a = np.concatenate(actions)
-    cls = torch.from_numpy(a + np.array([1, 1, 1, 0])).long()  # dx,dy,dz in -1..1 -> 0..2; gripper 0/1
-    tgt = torch.from_numpy(np.concatenate(targets)).float()
-    return x, c, cls, tgt, raw, np.concatenate(states), meta, len(eps)
+    c = torch.from_numpy(np.asarray(states, np.float32))
+    cls = torch.from_numpy(np.asarray(a, np.int64) + np.array([1, 1, 1, 0])).long()  # dx,dy,dz -> 0..2
+    tgt = torch.from_numpy(np.asarray(targets, np.float32))
+    return x, c, cls, tgt, raw, np.asarray(states, np.float32), meta, n_eps
 
 
 def shift_by_cells(x, tgt, cells: int, cell_px: int, gen, prob: float = 1.0):
@@ -166,7 +166,7 @@ def fit_policy(policy, fs, c, cls, prev, steps: int, lr: float, tag: str,
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--method", choices=["score", "fc"])
-    ap.add_argument("--data", type=Path, help="a `mial record` directory")
+    ap.add_argument("--data", type=Path, help="a `mial record` directory, or lerobot:PATH (a LeRobotDataset)")
     ap.add_argument("--sharpness", type=float, default=40.0, help="initial 1x1 weight on g")
     ap.add_argument("--score-init", type=float, default=-20.0, help="initial score-map weight")
     ap.add_argument("--freeze-score", action=argparse.BooleanOptionalAction, default=False,
