@@ -12,12 +12,14 @@ import argparse
 import copy
 import json
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 import torch
+import torch.distributed as dist
 from torch import nn
 
 
@@ -77,6 +79,7 @@ def add_loop_args(ap: argparse.ArgumentParser, steps: int, lr: float, clip: floa
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=True,
                     help="bf16 autocast for the trunk (fp32 with --no-bf16)")
+    ap.add_argument("--device", default="cpu", help="cpu, or cuda when there is one (NCCL under torchrun)")
     ap.add_argument("--out", type=Path)
 
 
@@ -126,6 +129,52 @@ def grad_norms(trunk: nn.Module | None) -> dict:
             if isinstance(m, nn.Conv2d) and m.weight.grad is not None}
 
 
+def global_mean(a, v: torch.Tensor) -> torch.Tensor:
+    """The mean of `v` over the ranks (the whole batch's loss: every rank keeps the same window)."""
+    if a.world > 1:
+        v = v.clone()
+        dist.all_reduce(v)
+        v /= a.world
+    return v
+
+
+def init_distributed(a) -> None:
+    """Under `torchrun` (WORLD_SIZE > 1): joins the process group (gloo on CPU, NCCL on CUDA)
+    and sets a.rank and a.world; alone, rank 0 of 1. Every rank draws the same batch indices
+    (same seed) and trains on its shard of them (`shard`), so a run of W processes at global
+    batch B takes the steps one process takes at batch B."""
+    a.world = int(os.environ.get("WORLD_SIZE", "1"))
+    a.rank = int(os.environ.get("RANK", "0"))
+    if a.world > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if a.device.startswith("cuda") else "gloo")
+        if a.device.startswith("cuda"):
+            a.device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}"
+
+
+def shard(a, idx: torch.Tensor) -> torch.Tensor:
+    """This rank's contiguous share of a global batch (all of it when alone)."""
+    if a.world == 1:
+        return idx
+    if len(idx) % a.world:
+        raise SystemExit(f"--batch {len(idx)} does not split evenly over {a.world} processes")
+    return idx.chunk(a.world)[a.rank]
+
+
+class _Steps(nn.Module):
+    """The trainer's batch function as a module, so DistributedDataParallel sees the forward
+    pass (and averages the gradients of every parameter the batch used)."""
+
+    def __init__(self, modules, batch_fn):
+        super().__init__()
+        self.parts = nn.ModuleList(modules)
+        self.batch_fn = batch_fn
+        self.last: Batch | None = None
+
+    def forward(self, step: int) -> torch.Tensor:
+        self.last = self.batch_fn(step)
+        return self.last.loss
+
+
 def run(a, groups: list[dict], batch_fn: Callable[[int], Batch], *, modules, trunk: nn.Module | None,
         tag: str, every: Callable[[int], str] | None = None) -> BestWindow | None:
     """Train for a.steps; returns the keeper when --keep-best asked for one (restored)."""
@@ -133,15 +182,19 @@ def run(a, groups: list[dict], batch_fn: Callable[[int], Batch], *, modules, tru
     opt = torch.optim.Adam(groups, eps=a.adam_eps)
     base = [grp["lr"] for grp in groups]
     keep = BestWindow(modules) if a.keep_best else None
-    diag = open(a.diag, "w") if a.diag is not None else None
+    diag = open(a.diag, "w") if a.diag is not None and a.rank == 0 else None
+    steps = _Steps(modules, batch_fn)
+    model = torch.nn.parallel.DistributedDataParallel(steps, find_unused_parameters=True) if a.world > 1 else steps
     t0 = time.time()
     for step in range(1, a.steps + 1):
         if a.cosine:
             for grp, lr in zip(opt.param_groups, base):
                 grp["lr"] = lr * 0.5 * (1 + math.cos(math.pi * (step - 1) / a.steps))
-        b = batch_fn(step)
+        loss = model(step)
+        b = steps.last
         opt.zero_grad(set_to_none=True)
-        b.loss.backward()
+        loss.backward()
+        b.loss = global_mean(a, b.loss.detach())
         logging = diag is not None and (step % a.diag_every == 0 or step == 1)
         if logging:
             norms = grad_norms(trunk)
@@ -154,7 +207,7 @@ def run(a, groups: list[dict], batch_fn: Callable[[int], Batch], *, modules, tru
                     **diagnostics(b.g, b.logits, b.pre), **b.log}
             diag.write(json.dumps(line) + "\n")
             diag.flush()
-        if step % 100 == 0 or step == a.steps:
+        if a.rank == 0 and (step % 100 == 0 or step == a.steps):
             msg = f"{tag} step {step}/{a.steps} loss {b.loss.item():.5f} {time.time() - t0:.0f}s"
             print(msg + (every(step) if every else ""), flush=True)
     if diag is not None:

@@ -108,9 +108,9 @@ def one_hot_prev(cls: torch.Tensor) -> torch.Tensor:
     return prev
 
 
-def heads_loss(logits: torch.Tensor, cls: torch.Tensor) -> torch.Tensor:
+def heads_loss(logits: torch.Tensor, cls: torch.Tensor, reduction: str = "mean") -> torch.Tensor:
     """Eq. 1 under teacher forcing: the sum of the four heads' cross-entropies."""
-    return sum(F.cross_entropy(logits[:, off:off + n], cls[:, i])
+    return sum(F.cross_entropy(logits[:, off:off + n], cls[:, i], reduction=reduction)
                for i, (off, n) in enumerate(zip(OFFSETS, HEAD_SIZES)))
 
 
@@ -171,6 +171,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--score-init", type=float, default=-20.0, help="initial score-map weight")
     ap.add_argument("--freeze-score", action=argparse.BooleanOptionalAction, default=False,
                     help="keep the score-map weight at --score-init (paper III-F: the ordering is enforced)")
+    ap.add_argument("--dropout", type=float, default=0.1, help="dropout before the trunk's last 1x1 conv")
     ap.add_argument("--trunk-gain", type=float, default=1.0,
                     help="scale the trunk's last 1x1 conv at init so g starts with contrast")
     ap.add_argument("--aux-f", type=float, default=0.0,
@@ -194,7 +195,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def build(a, h: int, w: int):
-    trunk = Trunk(1)
+    trunk = Trunk(1, a.dropout)
     with torch.no_grad():
         trunk.body[-2].weight.mul_(a.trunk_gain)
     if a.method == "fc":
@@ -204,6 +205,7 @@ def build(a, h: int, w: int):
         loc.conv.weight.zero_()
         loc.conv.weight[0, 0] = a.sharpness
         loc.conv.bias.zero_()
+        loc.conv.bias.requires_grad_(False)  # the softmax is blind to it (train_localization.Net)
         loc.score_weight.fill_(a.score_init)
     loc.score_weight.requires_grad_(not a.freeze_score)
     return trunk, loc, None
@@ -212,12 +214,16 @@ def build(a, h: int, w: int):
 def main(argv=None) -> int:
     ap = parser()
     a = recipe.parse(ap, argv, ("method", "data", "out"))
+    loop.init_distributed(a)
     torch.manual_seed(a.seed)
     torch.set_num_threads(a.threads)
     x, c, cls, tgt, raw, states, meta, n_eps = load(a.data)
     h, w = x.shape[2], x.shape[3]
     trunk, loc, reg = build(a, h, w)
     policy = NormalisedPolicy(c.mean(dim=0), c.std(dim=0).clamp(min=1e-3))
+    for m in (trunk, loc, reg, policy):
+        if m is not None:
+            m.to(a.device)
     prev = one_hot_prev(cls)
     main_params = list(trunk.parameters()) + list(policy.parameters()) + (list(reg.parameters()) if reg else [])
     groups = [{"params": main_params, "lr": a.lr}]
@@ -236,13 +242,20 @@ def main(argv=None) -> int:
         if a.shift_cells > 0:
             # A feature cell is 4 pixels: the Fig. 2 trunk pools twice.
             xb, tb, moved = shift_by_cells(xb, tb, a.shift_cells, 4, gen, a.shift_prob)
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=a.bf16):
+        # The whole batch is drawn (and shifted) on every rank, then each trains on its share.
+        kept_total = int((~moved).sum())  # of the whole batch: each rank's share is divided by it
+        mine = loop.shard(a, torch.arange(len(idx)))
+        idx, xb, tb, moved = idx[mine], xb[mine], tb[mine], moved[mine]
+        xb, tb, moved, cb, pb, kb = (v.to(a.device) for v in (xb, tb, moved, c[idx], prev[idx], cls[idx]))
+        with torch.autocast(a.device.split(":")[0], dtype=torch.bfloat16, enabled=a.bf16):
             u, g = trunk.features(xb, a.tanh_fp32)
         # The localizer in f32: score differences of neighbouring cells (1/(H*W)) vanish in bf16.
         f = loc(g.float()) if loc is not None else reg(g.float())
         keep_a = ~moved
-        logits = policy(f.float()[keep_a], c[idx][keep_a], prev[idx][keep_a])
-        loss = heads_loss(logits, cls[idx][keep_a]) if keep_a.any() else f.sum() * 0
+        logits = policy(f.float()[keep_a], cb[keep_a], pb[keep_a])
+        # Summed over this rank's kept samples, divided by the whole batch's: the ranks' mean
+        # gradient is then the one-process gradient whatever each share kept.
+        loss = heads_loss(logits, kb[keep_a], "sum") * (a.world / kept_total) if keep_a.any() else f.sum() * 0
         if a.aux_f > 0:
             loss = loss + a.aux_f * ((f.float() - tb) ** 2).sum(dim=1).mean()
         loss = loss + live_range_penalty(u, a.live_margin, a.live_weight)
@@ -254,6 +267,8 @@ def main(argv=None) -> int:
     def progress(step: int) -> str:
         # g pinned at -1 everywhere is the collapse to a constant f: worth seeing early.
         g = last["g"]
+        if a.rank != 0:
+            return ""
         msg = f" g in [{float(g.min()):.2f}, {float(g.max()):.2f}] |f - target| {last['f_err']:.3f}"
         if held_out is not None and (step % 500 == 0 or step == a.steps):
             trunk.eval()
@@ -264,6 +279,10 @@ def main(argv=None) -> int:
 
     keep = loop.run(a, groups, batch, modules=[m for m in (trunk, loc, reg, policy) if m is not None],
                     trunk=trunk, tag=tag, every=progress)
+    if a.rank != 0:
+        return 0  # every rank holds the same weights; rank 0 fits the policy stage and exports
+    trunk, policy = trunk.cpu(), policy.cpu()
+    loc, reg = (m.cpu() if m is not None else None for m in (loc, reg))
     vision = Vision(trunk, reg).eval()
     policy.eval()
     fs = locate(vision, loc, x)

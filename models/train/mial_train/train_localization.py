@@ -50,6 +50,9 @@ class Net(nn.Module):
                     self.loc.conv.weight.zero_()
                     self.loc.conv.weight[0, 0] = sharpness
                     self.loc.conv.bias.zero_()
+                    # The softmax is blind to a common offset of its logits: this bias has no
+                    # gradient but rounding noise, which Adam would turn into lr-sized steps.
+                    self.loc.conv.bias.requires_grad_(False)
                 if PRIORS[method] == "score":
                     self.loc.score_weight.fill_(score_init)
 
@@ -106,12 +109,13 @@ def parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     ap = parser()
     a = recipe.parse(ap, argv, ("method", "data", "n_train", "out"))
+    loop.init_distributed(a)
     torch.manual_seed(a.seed)
     torch.set_num_threads(a.threads)
     x, y, raw, meta = load(a.data, a.n_train)
     size = meta["size"]
     val = load(a.val, 512) if a.val else None
-    net = Net(a.method, size, a.sharpness, a.score_init, a.dropout)
+    net = Net(a.method, size, a.sharpness, a.score_init, a.dropout).to(a.device)
     if a.score_weight is not None and a.method == "score":
         with torch.no_grad():
             net.loc.score_weight.fill_(a.score_weight)
@@ -127,28 +131,32 @@ def main(argv=None) -> int:
     def batch(step: int) -> Batch:
         n = min(a.batch, len(x))
         idx = torch.arange(n) if a.fixed_batch else torch.randint(0, len(x), (n,), generator=gen)
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=a.bf16):
-            u, g = net.trunk.features(x[idx], a.tanh_fp32)
+        idx = loop.shard(a, idx)
+        xb, yb = x[idx].to(a.device), y[idx].to(a.device)
+        with torch.autocast(a.device.split(":")[0], dtype=torch.bfloat16, enabled=a.bf16):
+            u, g = net.trunk.features(xb, a.tanh_fp32)
         # The head in f32 unless --bf16-head: score differences of neighbouring cells
         # (1/(H*W) of the score weight) vanish in bf16.
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=a.bf16 and a.bf16_head):
+        with torch.autocast(a.device.split(":")[0], dtype=torch.bfloat16, enabled=a.bf16 and a.bf16_head):
             gh = g if a.bf16_head else g.float()
             if net.loc is None:
                 f, z = net.reg(gh), None
             else:
                 z, f = net.loc.logits(gh).flatten(1), net.loc(gh)
-        loss = ((f.float() - y[idx]) ** 2).sum(dim=1).mean()
+        loss = ((f.float() - yb) ** 2).sum(dim=1).mean()
         return Batch(loss + live_range_penalty(u, a.live_margin, a.live_weight), g=g, logits=z, pre=u)
 
     def progress(step: int) -> str:
-        if val is None or not (step % 500 == 0 or step == a.steps):
+        if val is None or a.rank != 0 or not (step % 500 == 0 or step == a.steps):
             return ""
         return f" val-acc {accuracy(net, val[0], val[1], size) * 100:.1f}%"
 
     t0 = time.time()
     keep = loop.run(a, groups, batch, modules=[net], trunk=net.trunk, tag=tag, every=progress)
     extra = {"kept_step": keep.step} if keep is not None else {}
-    net.eval()
+    if a.rank != 0:
+        return 0  # every rank holds the same weights; rank 0 exports them
+    net = net.cpu().eval()
     if val is not None:
         # PyTorch's own score on the first scenes of the val stream: `cargo test` checks that
         # `mial eval` on the same stream agrees, through tract and the SIMD localizer.

@@ -1,0 +1,66 @@
+"""Two processes under torchrun (gloo, DistributedDataParallel) train the same weights as one
+process at the same global batch, for both trainers.
+
+    cd models/train && python tests/ddp_equivalence.py LOCALIZATION_DATA RECORDING
+
+LOCALIZATION_DATA is a `mial synth localization --split train` directory, RECORDING a
+`mial record` one. Dropout is off: its masks are drawn per process, so with it the two runs
+differ by design. Exits non-zero when any weight differs by more than float summation order
+explains.
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import onnx
+from onnx import numpy_helper
+
+
+def weights(bundle: Path) -> dict[str, np.ndarray]:
+    out = {}
+    for graph in sorted(bundle.glob("*.onnx")):
+        for t in onnx.load(str(graph)).graph.initializer:
+            out[f"{graph.name}:{t.name}"] = numpy_helper.to_array(t)
+    return out
+
+
+def compare(one: Path, two: Path, what: str) -> None:
+    a, b = weights(one), weights(two)
+    assert a.keys() == b.keys(), (what, a.keys() ^ b.keys())
+    worst = max(float(np.max(np.abs(a[k] - b[k]))) if a[k].size else 0.0 for k in a)
+    assert np.isfinite(worst) and worst < 1e-4, f"{what}: weights differ by up to {worst}"
+    print(f"{what}: 1 process and 2 processes agree to {worst:.2e} over {len(a)} tensors")
+
+
+def train(module: str, args: list[str], out: Path, procs: int) -> None:
+    cmd = [sys.executable, "-m", "torch.distributed.run", f"--nproc_per_node={procs}", "--master_port=29531",
+           "-m", module] if procs > 1 else [sys.executable, "-m", module]
+    subprocess.run(cmd + args + ["--out", str(out)], check=True, stdout=subprocess.DEVNULL)
+
+
+def main() -> int:
+    data, rec = Path(sys.argv[1]).resolve(), Path(sys.argv[2]).resolve()
+    # fp32: under bf16 the two runs round differently (4 vs 8 images per convolution) and Adam
+    # turns those roundings into lr-sized steps on near-zero gradients.
+    common = ["--steps", "8", "--batch", "8", "--threads", "1", "--seed", "5", "--no-keep-best", "--no-bf16"]
+    jobs = [
+        ("mial_train.train_localization", ["--method", "score", "--n-train", "64", "--data", str(data),
+                                           "--dropout", "0", "--live-weight", "1"]),
+        ("mial_train.train_imitation", ["--method", "score", "--data", str(rec), "--shift-cells", "2",
+                                        "--shift-prob", "0.5", "--aux-f", "1", "--dropout", "0"]),
+    ]
+    with tempfile.TemporaryDirectory() as d:
+        for module, args in jobs:
+            one, two = Path(d) / f"{module}-1", Path(d) / f"{module}-2"
+            train(module, args + common, one, 1)
+            train(module, args + common, two, 2)
+            compare(one, two, module)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
