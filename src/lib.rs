@@ -49,6 +49,8 @@ pub mod preprocess;
 pub mod progress;
 #[cfg(feature = "inference")]
 pub mod realtime;
+#[cfg(feature = "rerun")]
+pub mod rerun_log;
 #[cfg(feature = "inference")]
 pub mod rig;
 pub mod robot;

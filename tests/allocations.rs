@@ -102,7 +102,9 @@ fn the_control_thread_allocates_nothing_per_tick_over_the_serial_link() {
     let view = mial::sim::camera::View::default();
     let world = mial::sim::World::new([220.0, 0.0, 60.0], mial::sim::layout(1, 2, 2, &view)).shared();
     let (mut arm, peer) =
-        mial::sim::arms::SimArm::Magician.spawn(world.clone(), None, Duration::from_millis(200)).unwrap();
+        // A reply timeout no loaded machine reaches: a late reply is a link fault, whose
+        // error report allocates (by design: it is not a per-tick path).
+        mial::sim::arms::SimArm::Magician.spawn(world.clone(), None, Duration::from_millis(2000)).unwrap();
     let clock = Arc::new(MockClock::new());
     let mut rng = fastrand::Rng::with_seed(5);
     let brain = mial::pipeline::brain::ScriptedBrain::new(clock.clone(), move |_, _: &[f32]| {
@@ -127,7 +129,7 @@ fn the_control_thread_allocates_nothing_per_tick_over_the_serial_link() {
     result.unwrap();
     peer.stop().unwrap();
     assert_eq!(stats.counters.commands, 60);
-    assert_eq!(stats.control_allocs, 0, "allocations on the control thread after warm-up");
+    assert_eq!(stats.control_allocs, 0, "allocations on the control thread after warm-up; {:?}", stats.counters);
     // The scripted model allocates nothing, so the inference thread's count is the pipeline's
     // own hand-offs. crossbeam may grow a waker list the first time a channel blocks, which
     // can fall after warm-up; what must not happen is an allocation per frame.

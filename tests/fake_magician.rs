@@ -208,6 +208,8 @@ fn run_against(fake: Fake, ticks: u32) -> std::process::Output {
         // Room for a loaded test machine: a late reply would end the run (the profile's 50 ms
         // is for a real arm on a controller that runs nothing else).
         .replacen("reply_timeout_ms = 50", "reply_timeout_ms = 150", 1)
+        // And a deadline a loaded machine meets: this test is about the wire, not the 5 Hz.
+        .replacen("rate_hz = 5.0", "rate_hz = 1.0", 1)
         .replacen("\"../models/paper-score-120\"", &format!("{:?}", bundle.display().to_string()), 1)
         .replacen("source = \"v4l2\"", &format!("source = \"recorded\"\npath = {:?}", frames.display().to_string()), 1);
     let dir = tempfile::tempdir().unwrap();

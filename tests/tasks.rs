@@ -230,6 +230,7 @@ fn rollout_opts(task: Task, bundle: &str, episodes: usize, order: Option<Order>)
         order,
         record_frames: None,
         arm: SimArm::Magician,
+        rerun: None,
     }
 }
 
@@ -401,4 +402,34 @@ fn the_expert_does_every_task_on_the_simulated_motomini_over_hses() {
         assert_eq!(out.outside_box, 0);
         assert!(out.error.is_none(), "{out:?}");
     }
+}
+
+#[cfg(not(feature = "rerun"))]
+#[test]
+fn a_rerun_recording_is_refused_up_front_by_a_build_without_rerun() {
+    let target = Some(mial::pipeline::watch::RerunTarget::File(std::env::temp_dir().join("never.rrd")));
+    let opts = RolloutOptions { rerun: target, ..rollout_opts(Task::Reach, "il-reach-score", 1, None) };
+    let e = rollout::run(&opts, &mial::progress::Progress::hidden()).unwrap_err().to_string();
+    assert!(e.contains("--rerun") && e.contains("--features rerun"), "{e}");
+}
+
+/// Rerun's own reader (the `rerun-sdk` Python package, `models/train/tests/rerun_reader.py`)
+/// opens the recording of a rollout and finds every stream, one row per model step. Needs a
+/// Python with rerun-sdk as MIAL_RERUN_PYTHON (e.g. the LeRobot venv, which brings it).
+#[cfg(feature = "rerun")]
+#[test]
+fn a_rollout_recording_opens_in_rerun_with_every_stream() {
+    let dir = tempfile::tempdir().unwrap();
+    let rrd = dir.path().join("rollout.rrd");
+    let target = Some(mial::pipeline::watch::RerunTarget::File(rrd.clone()));
+    let opts = RolloutOptions { rerun: target, ..rollout_opts(Task::Reach, "il-reach-score", 2, None) };
+    let report = rollout::run(&opts, &mial::progress::Progress::hidden()).unwrap();
+    let summary = report.rerun.expect("a recording was asked for");
+    let steps: u64 = report.outcomes.iter().map(|o| o.commands + o.misses).sum();
+    assert!(summary.logged > 0 && summary.logged + summary.dropped >= steps, "{summary:?}, {steps} steps");
+    let python = std::env::var("MIAL_RERUN_PYTHON").expect("MIAL_RERUN_PYTHON: a Python with rerun-sdk");
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/train/tests/rerun_reader.py");
+    let out =
+        std::process::Command::new(python).arg(script).arg(&rrd).arg(summary.logged.to_string()).output().unwrap();
+    assert!(out.status.success(), "{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
 }

@@ -102,6 +102,14 @@ pub enum Command {
         /// the arm). SIGHUP does the same on demand, re-reading the profile's model.bundle.
         #[arg(long)]
         watch: bool,
+        /// Record every step to this Rerun file (camera, g, ĝ, f, arm, actions and their
+        /// probabilities, stage latencies, misses and holds, model swaps; needs the `rerun`
+        /// cargo feature).
+        #[arg(long, value_name = "FILE.rrd", conflicts_with = "rerun_connect")]
+        rerun: Option<PathBuf>,
+        /// Stream the same to a live Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy.
+        #[arg(long, value_name = "ADDR")]
+        rerun_connect: Option<String>,
     },
     /// Soak the loop on the simulated arm while faults are injected, and count what must not happen.
     ///
@@ -280,6 +288,13 @@ pub enum EvalCommand {
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
+        /// Record every step to this Rerun file (camera, g, ĝ, f, arm, actions and their
+        /// probabilities, stage latencies, misses and holds; needs the `rerun` cargo feature).
+        #[arg(long, value_name = "FILE.rrd", conflicts_with = "rerun_connect")]
+        rerun: Option<PathBuf>,
+        /// Stream the same to a live Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy.
+        #[arg(long, value_name = "ADDR")]
+        rerun_connect: Option<String>,
     },
 }
 

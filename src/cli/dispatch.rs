@@ -12,16 +12,24 @@ use crate::synth::Split;
 
 /// Runs what `args` asks for; without a subcommand, `mial run` on the simulated arm.
 pub fn run(args: Args, out: &mut impl Write) -> Result<(), CliError> {
-    let command =
-        args.command.unwrap_or(Command::Run { config: None, ticks: None, fast: false, json: false, watch: false });
+    let command = args.command.unwrap_or(Command::Run {
+        config: None,
+        ticks: None,
+        fast: false,
+        json: false,
+        watch: false,
+        rerun: None,
+        rerun_connect: None,
+    });
     match command {
         Command::Inspect { bundle, json } => super::inspect::run(&bundle, json, out),
         Command::Infer { bundle, image, state, json, heatmap, order, temperature, seed } => {
             let opts = InferOptions { state, json, heatmap, order, temperature, seed };
             super::infer::run(&bundle, &image, &opts, out)
         }
-        Command::Run { config, ticks, fast, json, watch } => {
-            super::run::run(&super::run::RunOptions { config, ticks, json, fast, watch }, out)
+        Command::Run { config, ticks, fast, json, watch, rerun, rerun_connect } => {
+            let rerun = super::rerun::target(rerun, rerun_connect);
+            super::run::run(&super::run::RunOptions { config, ticks, json, fast, watch, rerun }, out)
         }
         Command::Soak { ticks, faults, arm, seed, bundle, rate, json } => {
             let faults = super::soak::parse_faults(&faults, arm)?;
@@ -51,8 +59,21 @@ pub fn run(args: Args, out: &mut impl Write) -> Result<(), CliError> {
             };
             super::record::command(&opts, out)
         }
-        Command::Eval(EvalCommand::Rollout { task, bundle, episodes, seed, order, record_frames, arm, json }) => {
-            let opts = super::rollout::RolloutOptions { task, bundle, episodes, seed, order, record_frames, arm };
+        Command::Eval(EvalCommand::Rollout {
+            task,
+            bundle,
+            episodes,
+            seed,
+            order,
+            record_frames,
+            arm,
+            json,
+            rerun,
+            rerun_connect,
+        }) => {
+            let rerun = super::rerun::target(rerun, rerun_connect);
+            let opts =
+                super::rollout::RolloutOptions { task, bundle, episodes, seed, order, record_frames, arm, rerun };
             super::rollout::command(&opts, json, out)
         }
         Command::Eval(EvalCommand::Localization { bundle, n, seed, apples, json }) => {

@@ -9,11 +9,13 @@ pub mod infer;
 pub mod inspect;
 pub mod paths;
 pub mod record;
+pub mod rerun;
 pub mod rollout;
 pub mod run;
 pub mod soak;
 pub mod synth;
 pub mod teleop;
+pub mod term_view;
 
 /// Any error a subcommand reports; `main` prints it and exits non-zero.
 #[derive(Debug, thiserror::Error)]

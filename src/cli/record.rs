@@ -179,6 +179,11 @@ pub fn run(
     } else {
         None
     };
+    // The camera, in colour half-blocks above the keys (clear the screen once first).
+    let view = opts.teleop.then(|| {
+        print!("\x1b[2J");
+        Arc::new(super::term_view::TermView::start(48, format!("teleop: {KEYS}")))
+    });
     let mut report = RecordReport { task: opts.task.name(), episodes: 0, tried: 0, frames: 0, outcomes: Vec::new() };
     let mut seed = opts.seed;
     // A scripted expert that fails 3 layouts in a row is a bug, not bad luck.
@@ -190,7 +195,8 @@ pub fn run(
         let end = Arc::new(AtomicBool::new(false));
         let (clock, brain): (Arc<dyn Clock>, MakeBrain) = if opts.teleop {
             spec.max_ticks *= 4; // a person is slower than the script
-            let teleop = TeleopBrain::new(end.clone(), quit.clone());
+            let mut teleop = TeleopBrain::new(end.clone(), quit.clone());
+            teleop.view = view.clone();
             (Arc::new(RealClock::new()), Box::new(move |_, _| Box::new(teleop) as Box<dyn Brain>))
         } else {
             let (task, step_mm) = (opts.task, profile.safety.step_mm);

@@ -14,6 +14,7 @@ use crate::clock::FastClock;
 use crate::config::Profile;
 use crate::engine::StepError;
 use crate::localize::{Kernel, Order};
+use crate::pipeline::watch::{RerunSummary, RerunTarget, Tap};
 use crate::pipeline::{Brain, Decision, EngineBrain, SharedBrain};
 use crate::progress::Progress;
 use crate::robot::Gripper;
@@ -38,6 +39,8 @@ pub struct RolloutOptions {
     pub record_frames: Option<PathBuf>,
     /// The simulated arm.
     pub arm: crate::sim::arms::SimArm,
+    /// A Rerun recording of every episode (`--rerun`, `--rerun-connect`).
+    pub rerun: Option<RerunTarget>,
 }
 
 /// What the rollouts measured.
@@ -71,6 +74,8 @@ pub struct RolloutReport {
     pub median_shortfall_failed_mm: f64,
     /// Each episode.
     pub outcomes: Vec<EpisodeOutcome>,
+    /// What the Rerun recording holds (with `--rerun`/`--rerun-connect`).
+    pub rerun: Option<RerunSummary>,
 }
 
 /// One tick's picture for `--record-frames`.
@@ -84,17 +89,22 @@ struct Snapshot {
     heat: Vec<f32>,
 }
 
-/// The model, keeping each tick's frame, g and ĝ for a failed episode's figures.
+/// The model, keeping each tick's frame, g and ĝ for a failed episode's figures, and handing
+/// each step to the Rerun tap.
 struct Filmed {
     inner: EngineBrain,
     film: Arc<Mutex<Vec<Snapshot>>>,
     /// Keep the pictures (`--record-frames`); otherwise pass through.
     on: bool,
+    tap: Option<Tap>,
 }
 
 impl Brain for Filmed {
     fn decide(&mut self, frame: &Frame, state: &[f32]) -> Result<Decision, StepError> {
         let d = self.inner.decide(frame, state)?;
+        if let Some(tap) = &mut self.tap {
+            tap.observe(frame, state, &d, Some(self.inner.engine_mut()));
+        }
         if !self.on {
             return Ok(d);
         }
@@ -165,7 +175,9 @@ pub fn run(opts: &RolloutOptions, progress: &Progress) -> Result<RolloutReport, 
     // outputs); every episode runs the same model.
     let (_, brain) = crate::swap::admit(&opts.bundle, (w, h), opts.order, None, kernel)?;
     let film = Arc::new(Mutex::new(Vec::new()));
-    let model = SharedBrain::new(Filmed { inner: brain, film: film.clone(), on: opts.record_frames.is_some() });
+    let (tap, rerun) = super::rerun::start(opts.rerun.as_ref(), "rollout")?.unzip();
+    let counts = tap.as_ref().map(Tap::count_tap);
+    let model = SharedBrain::new(Filmed { inner: brain, film: film.clone(), on: opts.record_frames.is_some(), tap });
     let (grid, bundle_order) = match &manifest.localization {
         LocalizationSpec::SpatialSoftmax(s) => ((s.height, s.width), s.order),
         _ => ((h / 4, w / 4), Order::Raster),
@@ -174,8 +186,12 @@ pub fn run(opts: &RolloutOptions, progress: &Progress) -> Result<RolloutReport, 
     let never = AtomicBool::new(false);
     let mut outcomes = Vec::with_capacity(opts.episodes);
     for i in 0..opts.episodes {
-        let spec =
-            EpisodeSpec { order, arm: opts.arm, ..EpisodeSpec::new(opts.task, opts.seed + i as u64, (w, h), grid) };
+        let spec = EpisodeSpec {
+            order,
+            arm: opts.arm,
+            counts: counts.clone(),
+            ..EpisodeSpec::new(opts.task, opts.seed + i as u64, (w, h), grid)
+        };
         film.lock().expect("film lock").clear();
         let model: Box<dyn Brain> = Box::new(model.clone());
         let outcome = episode::run(&profile, &spec, Arc::new(FastClock::new()), |_, _| model, &never)?;
@@ -189,7 +205,10 @@ pub fn run(opts: &RolloutOptions, progress: &Progress) -> Result<RolloutReport, 
         progress.inc();
     }
     progress.finish();
-    Ok(summarise(opts, order, outcomes))
+    drop((model, counts)); // the last taps: the logger drains and ends
+    let mut report = summarise(opts, order, outcomes);
+    report.rerun = rerun.map(super::rerun::Session::finish);
+    Ok(report)
 }
 
 fn summarise(opts: &RolloutOptions, order: Order, outcomes: Vec<EpisodeOutcome>) -> RolloutReport {
@@ -214,6 +233,7 @@ fn summarise(opts: &RolloutOptions, order: Order, outcomes: Vec<EpisodeOutcome>)
         median_vision_ms: median(outcomes.iter().map(|o| o.median_vision_ms)),
         median_shortfall_failed_mm: median(outcomes.iter().filter(|o| !o.success).map(|o| o.shortfall_mm as f64)),
         outcomes,
+        rerun: None,
     }
 }
 

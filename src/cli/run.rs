@@ -10,7 +10,10 @@ use std::time::Instant;
 use super::CliError;
 use crate::capture::Frame;
 use crate::config::Profile;
-use crate::pipeline::{self, Brain, Stage, Stats};
+use crossbeam_channel::Receiver;
+
+use crate::pipeline::watch::{Tap, Watched};
+use crate::pipeline::{self, Brain, Prepared, Stage, Stats};
 use crate::rig::Rig;
 
 /// The profile `mial run` uses without `--config`.
@@ -29,6 +32,8 @@ pub struct RunOptions {
     pub fast: bool,
     /// Swap models when the bundle directory changes (SIGHUP always re-reads the profile).
     pub watch: bool,
+    /// A Rerun recording of the run (`--rerun`, `--rerun-connect`).
+    pub rerun: Option<crate::pipeline::watch::RerunTarget>,
 }
 
 /// Finds the profile: the given path, or the default one in the working directory, or the
@@ -64,7 +69,10 @@ pub fn run(opts: &RunOptions, out: &mut impl Write) -> Result<(), CliError> {
     }
     let hup = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGHUP, hup.clone())?;
-    let (swap_tx, swap_rx) = crossbeam_channel::bounded(1);
+    let (swap_tx, mut swap_rx) = crossbeam_channel::bounded(1);
+    let (tap, rerun) = super::rerun::start(opts.rerun.as_ref(), "run")?.unzip();
+    let counts = tap.as_ref().map(crate::pipeline::watch::Tap::count_tap);
+    let tap = tap.map(|t| Arc::new(std::sync::Mutex::new(t)));
     let order = profile.model.order.as_deref().and_then(crate::localize::Order::from_name);
     let contract = crate::swap::Contract::of(rig.brain.engine_mut().manifest(), (w, h), order);
     let profile_path = path.clone();
@@ -105,6 +113,9 @@ pub fn run(opts: &RunOptions, out: &mut impl Write) -> Result<(), CliError> {
     let json = opts.json;
     let mut first_command = None;
     let mut status = |s: &Stats| {
+        if let Some(c) = &counts {
+            c.counts(&s.counters);
+        }
         if s.counters.commands > 0 && first_command.is_none() {
             first_command = Some(started.elapsed());
         }
@@ -124,19 +135,65 @@ pub fn run(opts: &RunOptions, out: &mut impl Write) -> Result<(), CliError> {
         }
     };
     let Rig { config, clock, source, brain, mut arm, sim } = rig;
-    let (stats, result) =
-        pipeline::run(&config, clock, source, Box::new(brain), swap_rx, &mut *arm, &stop, &mut status);
-    let report = stats.report(config.warmup_ticks);
+    let mut brain: Box<dyn crate::pipeline::Brain> = Box::new(brain);
+    if let Some(tap) = &tap {
+        brain = Box::new(Watched { inner: brain, tap: tap.clone() });
+        swap_rx = watch_swaps(swap_rx, tap.clone());
+    }
+    let (stats, result) = pipeline::run(&config, clock, source, brain, swap_rx, &mut *arm, &stop, &mut status);
+    drop((tap, counts));
+    let rerun = rerun.map(super::rerun::Session::finish);
+    let by_signal = stop.load(std::sync::atomic::Ordering::Acquire);
+    let end = RunEnd { report: stats.report(config.warmup_ticks), ready, first_command, by_signal, sim, rerun };
+    print_report(end, &result, json, out)?;
+    result?;
+    Ok(())
+}
+
+/// What the summary reports of a finished run.
+struct RunEnd {
+    report: crate::pipeline::Report,
+    ready: std::time::Duration,
+    first_command: Option<std::time::Duration>,
+    /// Stopped by SIGINT/SIGTERM rather than by `--ticks`.
+    by_signal: bool,
+    sim: Option<crate::rig::SimRig>,
+    rerun: Option<crate::pipeline::watch::RerunSummary>,
+}
+
+/// Every model swapped in is wrapped around the run's Rerun tap, on its way to the loop.
+fn watch_swaps(swaps: Receiver<Prepared>, tap: Arc<std::sync::Mutex<Tap>>) -> Receiver<Prepared> {
+    let (tx, rx) = crossbeam_channel::bounded(1);
+    std::thread::spawn(move || {
+        for p in swaps {
+            let p = Prepared { brain: Box::new(Watched { inner: p.brain, tap: tap.clone() }), ..p };
+            if tx.send(p).is_err() {
+                return; // the loop has ended
+            }
+        }
+    });
+    rx
+}
+
+/// The end-of-run summary: one JSON object, or the table.
+fn print_report(
+    end: RunEnd,
+    result: &Result<(), crate::pipeline::PipelineError>,
+    json: bool,
+    out: &mut impl Write,
+) -> Result<(), CliError> {
+    let RunEnd { report, ready, first_command, by_signal, sim, rerun } = end;
     let peer = sim.map(|(peer, world, _)| (peer.stop(), world));
     if json {
         let mut doc = serde_json::to_value(&report).expect("a report serialises");
         doc["startup_ms"] = (ready.as_secs_f64() * 1e3).into();
         doc["first_command_ms"] = first_command.map(|d| d.as_secs_f64() * 1e3).into();
         doc["stopped_by"] = match &result {
-            Ok(()) if stop.load(std::sync::atomic::Ordering::Acquire) => "signal".into(),
+            Ok(()) if by_signal => "signal".into(),
             Ok(()) => "ticks".into(),
             Err(e) => e.to_string().into(),
         };
+        doc["rerun"] = serde_json::to_value(rerun).expect("a summary serialises");
         if let Some((peer, world)) = &peer {
             let w = world.lock().expect("world lock");
             let outside = peer.as_ref().map(|s| s.outside_box).ok();
@@ -170,7 +227,13 @@ pub fn run(opts: &RunOptions, out: &mut impl Write) -> Result<(), CliError> {
             "allocations per tick after warm-up: control thread {:.2}, inference thread {:.1} (tract)",
             report.control_allocs_per_tick, report.inference_allocs_per_tick
         )?;
+        if let Some(r) = rerun {
+            writeln!(
+                out,
+                "rerun: {} steps recorded, {} dropped (the logger behind; no deadline waited)",
+                r.logged, r.dropped
+            )?;
+        }
     }
-    result?;
     Ok(())
 }

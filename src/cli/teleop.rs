@@ -53,9 +53,10 @@ pub fn command(key: KeyEvent) -> Option<Command> {
 }
 
 /// The operator at the keyboard as the pipeline's model.
-#[derive(Debug)]
 pub struct TeleopBrain {
     gripper: Gripper,
+    /// The camera drawn in the terminal each tick (none in tests).
+    pub view: Option<Arc<super::term_view::TermView>>,
     /// Set when the operator ends the episode (the episode runner stops the loop).
     pub end_episode: Arc<AtomicBool>,
     /// Set on Ctrl-C.
@@ -65,7 +66,7 @@ pub struct TeleopBrain {
 impl TeleopBrain {
     /// An operator starting with the suction off.
     pub fn new(end_episode: Arc<AtomicBool>, quit: Arc<AtomicBool>) -> TeleopBrain {
-        TeleopBrain { gripper: Gripper::Open, end_episode, quit }
+        TeleopBrain { gripper: Gripper::Open, view: None, end_episode, quit }
     }
 
     /// Folds the keys pressed since the last tick into this tick's decision.
@@ -89,7 +90,10 @@ impl TeleopBrain {
 }
 
 impl Brain for TeleopBrain {
-    fn decide(&mut self, _frame: &Frame, _state: &[f32]) -> Result<Decision, StepError> {
+    fn decide(&mut self, frame: &Frame, _state: &[f32]) -> Result<Decision, StepError> {
+        if let Some(view) = &self.view {
+            view.show(&frame.rgb, frame.width, frame.height);
+        }
         let mut pressed = Vec::new();
         // Raw mode is on (see [`RawMode`]); a terminal error reads as no key.
         while event::poll(Duration::ZERO).unwrap_or(false) {

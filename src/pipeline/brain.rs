@@ -25,6 +25,12 @@ pub struct Decision {
 pub trait Brain: Send {
     /// Decides on one frame; `state` is in the bundle's layout and units.
     fn decide(&mut self, frame: &Frame, state: &[f32]) -> Result<Decision, StepError>;
+
+    /// The engine behind the last decision, for observers (g, ĝ, logits); `None` for models
+    /// that are not a bundle (scripted, teleoperated).
+    fn engine(&mut self) -> Option<&mut crate::engine::Engine> {
+        None
+    }
 }
 
 /// One model shared by runs that follow each other (episodes, soak segments): the bundle is
@@ -96,6 +102,10 @@ impl Brain for EngineBrain {
             f: out.f,
             timings: out.timings,
         })
+    }
+
+    fn engine(&mut self) -> Option<&mut crate::engine::Engine> {
+        Some(self.engine_mut())
     }
 }
 

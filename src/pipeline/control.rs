@@ -47,6 +47,7 @@ pub(super) struct Control<'a> {
 impl<'a> Control<'a> {
     /// A stage starting its first tick now.
     pub fn new(config: &'a LoopConfig, clock: &'a dyn Clock, arm: &'a mut dyn ArmDriver, wires: Wires<'a>) -> Self {
+        prime_waker(wires.outcome_rx);
         let start = clock.now();
         Control {
             config,
@@ -299,5 +300,16 @@ fn wait_outcome(
             }
             None => return None,
         }
+    }
+}
+
+/// crossbeam allocates a thread's waker context, and grows a channel's waiter list, the first
+/// time that thread blocks on the channel. On a loaded machine the first real wait can fall
+/// after warm-up, so the control thread blocks once here, on the still empty outcome channel
+/// (no job has been sent), long enough to park.
+fn prime_waker(outcome_rx: &Receiver<Outcome>) {
+    // Nothing can arrive (no job has been sent), so every result is a timeout to ignore.
+    if let Ok(o) = outcome_rx.recv_timeout(Duration::from_millis(2)) {
+        debug_assert!(false, "an outcome for tick {} before any job was sent", o.tick);
     }
 }

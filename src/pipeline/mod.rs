@@ -20,6 +20,7 @@ mod config;
 mod control;
 mod stages;
 mod stats;
+pub mod watch;
 
 pub use brain::{Brain, Decision, EngineBrain, SharedBrain};
 pub use config::{LoopConfig, LoopConfigBuilder};

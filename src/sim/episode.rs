@@ -53,6 +53,8 @@ pub struct EpisodeSpec {
     pub max_ticks: u64,
     /// The simulated arm (default: the Magician).
     pub arm: SimArm,
+    /// Where the loop's counters go after each tick (a Rerun recording), if anywhere.
+    pub counts: Option<crate::pipeline::watch::CountTap>,
 }
 
 impl EpisodeSpec {
@@ -67,6 +69,7 @@ impl EpisodeSpec {
             order: Order::Raster,
             max_ticks: task.max_ticks(),
             arm: SimArm::Magician,
+            counts: None,
         }
     }
 }
@@ -134,7 +137,10 @@ pub fn run(
     let camera = SimCamera::new(world.clone(), TASK_VIEW, spec.camera.0, spec.camera.1);
     let stop = AtomicBool::new(false);
     let mut success = false;
-    let mut status = |_: &Stats| {
+    let mut status = |s: &Stats| {
+        if let Some(tap) = &spec.counts {
+            tap.counts(&s.counters);
+        }
         let w = world.lock().expect("world lock");
         if spec.task.succeeded(&w, &objects, target) {
             success = true;
