@@ -213,6 +213,7 @@ fn record_expert(
         noise,
         append: false,
         arm: SimArm::Magician,
+        rerun: None,
     };
     let report =
         record::run(&opts, &mut Vec::new(), &mial::progress::Progress::hidden(), &Arc::new(AtomicBool::new(false)))
@@ -347,6 +348,7 @@ fn a_recording_is_never_mixed_refused_unless_appending_and_append_continues_it()
         noise: 0.0,
         append,
         arm: SimArm::Magician,
+        rerun: None,
     };
     let quit = Arc::new(AtomicBool::new(false));
     let before = std::fs::read(dir.path().join("ep-000/states.npy")).unwrap();

@@ -189,6 +189,13 @@ pub enum Command {
         /// The simulated arm: magician (serial) or motomini (HSES over UDP).
         #[arg(long, default_value = "magician", value_parser = parse_arm)]
         arm: crate::sim::arms::SimArm,
+        /// Record every step to this Rerun file (camera, arm, actions, the loop's counters;
+        /// needs the `rerun` cargo feature).
+        #[arg(long, value_name = "FILE.rrd", conflicts_with = "rerun_connect")]
+        rerun: Option<PathBuf>,
+        /// Stream the same to a live Rerun viewer (with --teleop: the camera and the arm live).
+        #[arg(long, value_name = "ADDR")]
+        rerun_connect: Option<String>,
     },
     /// Render synthetic data sets (mial owns all synthetic data; the trainer reads what it writes).
     #[command(subcommand)]

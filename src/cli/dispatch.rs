@@ -45,7 +45,8 @@ pub fn run(args: Args, out: &mut impl Write) -> Result<(), CliError> {
             let split = if split == "train" { Split::Train } else { Split::Test };
             super::synth::command(&super::synth::SynthOptions { split, n, seed, out: &dir, size, png }, out)
         }
-        Command::Record { task, episodes, seed, out: dir, teleop, size, noise, append, arm } => {
+        Command::Record { task, episodes, seed, out: dir, teleop, size, noise, append, arm, rerun, rerun_connect } => {
+            let rerun = super::rerun::target(rerun, rerun_connect);
             let opts = super::record::RecordOptions {
                 task,
                 episodes,
@@ -56,6 +57,7 @@ pub fn run(args: Args, out: &mut impl Write) -> Result<(), CliError> {
                 noise,
                 append,
                 arm,
+                rerun,
             };
             super::record::command(&opts, out)
         }

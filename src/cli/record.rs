@@ -60,6 +60,9 @@ pub struct RecordOptions {
     pub append: bool,
     /// The simulated arm recorded on.
     pub arm: crate::sim::arms::SimArm,
+    /// A Rerun recording of every episode (`--rerun`; with `--teleop`, `--rerun-connect`
+    /// shows the operator the camera and the arm live).
+    pub rerun: Option<crate::pipeline::watch::RerunTarget>,
 }
 
 /// One tick as the model stage saw it.
@@ -132,6 +135,8 @@ pub struct RecordReport {
     pub frames: usize,
     /// Every tried episode's outcome.
     pub outcomes: Vec<EpisodeOutcome>,
+    /// What the Rerun recording holds (with `--rerun`/`--rerun-connect`).
+    pub rerun: Option<crate::pipeline::watch::RerunSummary>,
 }
 
 /// `mial record`: records until the episodes are written or SIGINT/SIGTERM, prints a summary,
@@ -184,11 +189,19 @@ pub fn run(
         print!("\x1b[2J");
         Arc::new(super::term_view::TermView::start(48, format!("teleop: {KEYS}")))
     });
-    let mut report = RecordReport { task: opts.task.name(), episodes: 0, tried: 0, frames: 0, outcomes: Vec::new() };
+    let (tap, rerun) = super::rerun::start(opts.rerun.as_ref(), "record")?.unzip();
+    let counts = tap.as_ref().map(crate::pipeline::watch::Tap::count_tap);
+    let tap = tap.map(|t| Arc::new(Mutex::new(t)));
+    let mut report =
+        RecordReport { task: opts.task.name(), episodes: 0, tried: 0, frames: 0, outcomes: Vec::new(), rerun: None };
     let mut seed = opts.seed;
     // A scripted expert that fails 3 layouts in a row is a bug, not bad luck.
     while report.episodes < opts.episodes && report.tried < opts.episodes * 3 && !quit.load(Ordering::Acquire) {
-        let mut spec = EpisodeSpec { arm: opts.arm, ..EpisodeSpec::new(opts.task, seed, opts.camera, grid) };
+        let mut spec = EpisodeSpec {
+            arm: opts.arm,
+            counts: counts.clone(),
+            ..EpisodeSpec::new(opts.task, seed, opts.camera, grid)
+        };
         seed += 1;
         report.tried += 1;
         let log = Arc::new(Mutex::new(Vec::new()));
@@ -212,7 +225,11 @@ pub fn run(
             &spec,
             clock,
             |world, target| {
-                Box::new(Recorder { inner: brain(world.clone(), target), log: log_in, world, target, noise, rng })
+                let mut inner = brain(world.clone(), target);
+                if let Some(tap) = &tap {
+                    inner = Box::new(crate::pipeline::watch::Watched { inner, tap: tap.clone() });
+                }
+                Box::new(Recorder { inner, log: log_in, world, target, noise, rng })
             },
             &end,
         )?;
@@ -248,6 +265,8 @@ pub fn run(
         }
     }
     progress.finish();
+    drop((tap, counts));
+    report.rerun = rerun.map(super::rerun::Session::finish);
     write_meta(opts, &profile, grid, &earlier, &report)?;
     Ok(report)
 }
@@ -312,7 +331,7 @@ fn existing(opts: &RecordOptions, profile: &Profile, grid: (usize, usize)) -> Re
     let outcomes = meta.get("outcomes").and_then(|v| v.as_array()).cloned().unwrap_or_default();
     let seeds: Vec<u64> = outcomes.iter().filter_map(|o| o.get("seed").and_then(|s| s.as_u64())).collect();
     let ours = opts.seed..opts.seed.saturating_add(3 * opts.episodes as u64);
-    if let Some(clash) = seeds.iter().find(|s| ours.contains(s)) {
+    if let Some(clash) = seeds.iter().find(|&&s| ours.contains(&s)) {
         let next = seeds.iter().max().map_or(0, |m| m + 1);
         return Err(CliError::Usage {
             flag: "--seed",

@@ -91,23 +91,7 @@ pub fn run(opts: &RunOptions, out: &mut impl Write) -> Result<(), CliError> {
         Box::new(|line| eprintln!("\nmial: {line}")),
     );
     if !opts.json {
-        eprintln!(
-            "mial run: {} | {} | {} on {} | {:.1} Hz, {} clock | ready in {:.0} ms (Ctrl-C stops the arm)",
-            path.display(),
-            rig.brain.engine_mut().manifest().name,
-            rig.source.describe(),
-            match (profile.is_sim(), profile.robot.protocol) {
-                (true, crate::config::ProtocolKind::Hses) => "the simulated MotoMini (HSES on 127.0.0.1)",
-                (true, _) => "the simulated Dobot (pseudo-terminal)",
-                _ => &profile.robot.port,
-            },
-            profile.control.rate_hz,
-            match profile.control.clock {
-                crate::config::ClockKind::Real => "real",
-                crate::config::ClockKind::Fast => "fast",
-            },
-            ready.as_secs_f64() * 1e3,
-        );
+        announce(&path, &profile, &mut rig, ready);
     }
     let mut last_print = Instant::now();
     let json = opts.json;
@@ -148,6 +132,27 @@ pub fn run(opts: &RunOptions, out: &mut impl Write) -> Result<(), CliError> {
     print_report(end, &result, json, out)?;
     result?;
     Ok(())
+}
+
+/// The start-up line: profile, model, camera, arm, rate and clock, time to ready.
+fn announce(path: &Path, profile: &Profile, rig: &mut Rig, ready: std::time::Duration) {
+    eprintln!(
+        "mial run: {} | {} | {} on {} | {:.1} Hz, {} clock | ready in {:.0} ms (Ctrl-C stops the arm)",
+        path.display(),
+        rig.brain.engine_mut().manifest().name,
+        rig.source.describe(),
+        match (profile.is_sim(), profile.robot.protocol) {
+            (true, crate::config::ProtocolKind::Hses) => "the simulated MotoMini (HSES on 127.0.0.1)",
+            (true, _) => "the simulated Dobot (pseudo-terminal)",
+            _ => &profile.robot.port,
+        },
+        profile.control.rate_hz,
+        match profile.control.clock {
+            crate::config::ClockKind::Real => "real",
+            crate::config::ClockKind::Fast => "fast",
+        },
+        ready.as_secs_f64() * 1e3,
+    );
 }
 
 /// What the summary reports of a finished run.
