@@ -65,3 +65,21 @@ def relative(path: Path | None) -> str | None:
         return str(Path(path).resolve().relative_to(repo))
     except ValueError:
         return Path(path).name
+
+
+def command(module: str, argv) -> str:
+    """The manifest's `source.command`: the module and its arguments, with every absolute path
+    made relative to the repository, or shown as DATA/NAME when it lies outside it (the data
+    sets `mial synth` and `mial record` write), so no machine's paths are committed."""
+    repo = Path(__file__).resolve().parents[3]
+    out = []
+    for arg in argv:
+        prefix, sep, rest = arg.partition("lerobot:") if arg.startswith("lerobot:") else ("", "", arg)
+        p = Path(rest)
+        if p.is_absolute():
+            try:
+                rest = str(p.resolve().relative_to(repo))
+            except ValueError:
+                rest = "DATA/" + p.name
+        out.append(prefix + sep + rest)
+    return f"python -m {module} " + " ".join(out)

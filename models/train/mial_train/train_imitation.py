@@ -314,7 +314,7 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
         a.out, name=a.out.name, vision=vision, loc=loc, policy=policy, input_hw=(h, w),
         mean=MEAN, std=STD, golden_images=[np.ascontiguousarray(raw[i]) for i in pick],
         golden_states=[states[i] for i in pick], regression="fc" if vision.reg is not None else None,
-        source={"command": "python -m mial_train.train_imitation " + " ".join(argv or sys.argv[1:]),
+        source={"command": recipe.command("mial_train.train_imitation", argv or sys.argv[1:]),
                 "recipe": recipe.relative(a.recipe) or "", "data_seed": meta["first_seed"], "task": meta["task"],
                 "episodes": n_eps, "frames": len(x), "method": a.method, "steps": a.steps, "aux_f": a.aux_f,
                 "shift_cells": a.shift_cells, "kept_step": kept_step, "trained": True,

@@ -169,7 +169,7 @@ def main(argv=None) -> int:
         a.out, name=a.out.name, vision=Vision(net.trunk, net.reg).eval(), loc=net.loc, policy=None,
         input_hw=(size, size), mean=MEAN, std=STD, golden_images=golden, golden_states=[None] * len(golden),
         regression=a.method if a.method in ("fc", "conv") else None,
-        source={"command": "python -m mial_train.train_localization " + " ".join(argv or sys.argv[1:]),
+        source={"command": recipe.command("mial_train.train_localization", argv or sys.argv[1:]),
                 "recipe": recipe.relative(a.recipe) or "", "data_seed": meta["seed"], "n_train": a.n_train,
                 "method": a.method, "steps": a.steps, "cosine": a.cosine, "bf16": a.bf16,
                 "sprite": meta["sprite"], "trained": True, "seconds": round(time.time() - t0),
