@@ -84,7 +84,9 @@ fn drain(rec: &rerun::RecordingStream, observer: Observer) -> u64 {
     for c in observer.counts.try_iter() {
         log_counts(rec, &c, &mut last_swaps);
     }
-    rec.flush_blocking();
+    if let Err(e) = rec.flush_blocking() {
+        eprintln!("mial: rerun: the recording may be incomplete: {e}");
+    }
     logged
 }
 
@@ -128,12 +130,13 @@ fn log_step(rec: &rerun::RecordingStream, o: &Observation) {
     }
 }
 
-/// The paper's four heads: dx, dy, dz over {-1, 0, +1}, the gripper over {open, closed}.
+/// The paper's four heads: dx, dy, dz over {-1, 0, 1} (no `+`: entity paths would escape it),
+/// the gripper over {open, closed}.
 fn log_probabilities(rec: &rerun::RecordingStream, logits: &[f32]) {
     let heads: [(&str, &[&str]); 4] = [
-        ("dx", &["-1", "0", "+1"]),
-        ("dy", &["-1", "0", "+1"]),
-        ("dz", &["-1", "0", "+1"]),
+        ("dx", &["-1", "0", "1"]),
+        ("dy", &["-1", "0", "1"]),
+        ("dz", &["-1", "0", "1"]),
         ("gripper", &["open", "closed"]),
     ];
     let mut at = 0;

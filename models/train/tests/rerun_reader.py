@@ -13,7 +13,7 @@ import sys
 import rerun as rr
 
 WANTED = ["/camera", "/camera/f", "/g", "/g_hat", "/arm/tip", "/actions/dx", "/actions/dy", "/actions/dz",
-          "/actions/gripper", "/actions/p/dx/+1", "/actions/p/gripper/closed", "/latency_ms/vision",
+          "/actions/gripper", "/actions/p/dx/1", "/actions/p/gripper/closed", "/latency_ms/vision",
           "/latency_ms/policy", "/loop/misses", "/loop/holds"]
 
 
