@@ -174,11 +174,6 @@ impl Tap {
     pub fn count_tap(&self) -> CountTap {
         CountTap { tx: self.counts.clone(), start: self.start }
     }
-
-    /// Observations dropped so far.
-    pub fn dropped(&self) -> u64 {
-        self.dropped.load(Ordering::Relaxed)
-    }
 }
 
 /// `dst` ← `src`, reusing `dst`'s allocation once it is large enough.
