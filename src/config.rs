@@ -228,6 +228,10 @@ pub struct ModelConfig {
     /// Factor from the arm's millimetres to the bundle's state units; default 0.1 (cm).
     #[serde(default = "default_state_scale")]
     pub state_scale: f32,
+    /// Which vision graph runs: `f32` (default, `vision.onnx`) or `int8` (the bundle's
+    /// `[int8]` graph, refused at start-up if the bundle has none; docs/bundles.md "int8").
+    #[serde(default)]
+    pub precision: crate::bundle::Precision,
 }
 
 /// Clock kind.

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use tract_onnx::prelude::TractError;
 
-use crate::bundle::{Bundle, LocalizationSpec, Manifest};
+use crate::bundle::{Bundle, LocalizationSpec, Manifest, Precision};
 use crate::graph::Graph;
 use crate::localize::{FeatureMapSize, Kernel, Localizer};
 use crate::policy::{Actions, Logits, Policy, PolicyError, Sampling};
@@ -81,6 +81,7 @@ pub struct StepOutput {
 #[derive(Debug)]
 pub struct Engine {
     manifest: Manifest,
+    precision: Precision,
     preprocess: Preprocess,
     vision: Graph,
     localizer: Option<Localizer>,
@@ -92,7 +93,7 @@ pub struct Engine {
 impl Engine {
     /// Builds the path for a loaded bundle with the given localizer kernel and sampling.
     pub fn new(bundle: Bundle, kernel: Kernel, sampling: Sampling) -> Engine {
-        let Bundle { manifest, vision, policy, .. } = bundle;
+        let Bundle { manifest, precision, vision, policy, .. } = bundle;
         // g's length is channels × cells for spatial-softmax bundles; regression bundles keep none.
         let (localizer, g_len) = match &manifest.localization {
             LocalizationSpec::SpatialSoftmax(s) => (Some(s.localizer(kernel)), s.channels * s.height * s.width),
@@ -102,6 +103,7 @@ impl Engine {
         Engine {
             preprocess: Preprocess::new(&manifest.input),
             manifest,
+            precision,
             vision,
             localizer,
             policy,
@@ -113,6 +115,11 @@ impl Engine {
     /// The bundle's manifest.
     pub fn manifest(&self) -> &Manifest {
         &self.manifest
+    }
+
+    /// The vision graph this engine runs.
+    pub fn precision(&self) -> Precision {
+        self.precision
     }
 
     /// The localizer (spatial-softmax bundles).

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use crate::bundle::{read_verified, Bundle, BundleError, Manifest};
+use crate::bundle::{read_verified, Bundle, BundleError, Manifest, Precision};
 use crate::engine::{Engine, StepError};
 use crate::localize::Kernel;
 use crate::policy::Sampling;
@@ -20,6 +20,15 @@ use crate::policy::Sampling;
 /// fitted to its demonstrations (`--policy-steps`) has logits of ±200, where one f32 rounding
 /// of a 16-wide sum is already ~1e-5 and tract's and PyTorch's summation orders differ by 1e-4.
 pub const TOLERANCE: Tolerance = Tolerance { x: 1e-6, g: 2e-5, f: 1e-5, logits: 1e-4 };
+
+/// Tolerances of an int8 vision graph against its golden outputs (`[int8] golden`), which
+/// onnxruntime computes running the quantized graph node by node as the ONNX spec defines each
+/// operator. tract computes the same QuantizeLinear / Conv / DequantizeLinear chain but may
+/// round one value to the neighbouring quantization step, which moves g by one step of the
+/// last layer's scale (measured on the committed int8 bundles, x86_64: |Δg| ≤ 1.8e-2, |Δf| ≤
+/// 1e-6, logits ≤ 1.6e-5; docs/bundles.md "int8"). A wrong scale or zero point moves g by 1e-1
+/// and more; `x` is the f32 input, as for [`TOLERANCE`].
+pub const INT8_TOLERANCE: Tolerance = Tolerance { x: 1e-6, g: 0.05, f: 1e-3, logits: 1e-3 };
 
 /// Maximum absolute differences allowed (or measured) per stage.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
@@ -74,10 +83,21 @@ fn optional<T: npyz::Deserialize>(bundle: &Path, file: &str, m: &Manifest) -> Re
 
 /// Loads every golden case the manifest lists.
 pub fn load_cases(bundle: &Path, m: &Manifest) -> Result<Vec<GoldenCase>, BundleError> {
+    load_cases_for(bundle, m, Precision::F32)
+}
+
+/// The golden cases of `precision`: for int8, the images, inputs and states of `[golden]`
+/// with the outputs onnxruntime computed on the int8 graph (`[int8] golden`).
+pub fn load_cases_for(bundle: &Path, m: &Manifest, precision: Precision) -> Result<Vec<GoldenCase>, BundleError> {
     let Some((cases, dir)) = &m.golden else { return Ok(Vec::new()) };
+    let out_dir = match (precision, &m.int8) {
+        (Precision::Int8, Some(q)) => q.golden.as_str(),
+        _ => dir.as_str(),
+    };
     (0..*cases)
         .map(|i| {
             let case = format!("{dir}/{i:02}");
+            let out = format!("{out_dir}/{i:02}");
             let png = format!("{case}/image.png");
             let img = image::load_from_memory(&read_verified(bundle, m, &png)?)
                 .map_err(|e| BundleError::Golden {
@@ -91,11 +111,11 @@ pub fn load_cases(bundle: &Path, m: &Manifest) -> Result<Vec<GoldenCase>, Bundle
                 height: img.height() as usize,
                 rgb: img.into_raw(),
                 x: npy(bundle, m, &format!("{case}/x.npy"))?,
-                g: optional(bundle, &format!("{case}/g.npy"), m)?,
-                f: npy(bundle, m, &format!("{case}/f.npy"))?,
+                g: optional(bundle, &format!("{out}/g.npy"), m)?,
+                f: npy(bundle, m, &format!("{out}/f.npy"))?,
                 state: optional(bundle, &format!("{case}/state.npy"), m)?,
-                logits: optional(bundle, &format!("{case}/logits.npy"), m)?,
-                actions: optional(bundle, &format!("{case}/actions.npy"), m)?,
+                logits: optional(bundle, &format!("{out}/logits.npy"), m)?,
+                actions: optional(bundle, &format!("{out}/actions.npy"), m)?,
             })
         })
         .collect()
@@ -112,12 +132,16 @@ pub struct Parity {
     pub kernel_vs_graph: f32,
     /// Cases whose sampled actions all equal PyTorch's.
     pub actions_equal: usize,
+    /// The vision graph that ran.
+    pub precision: Precision,
+    /// The bounds it was held to: [`TOLERANCE`], or [`INT8_TOLERANCE`] for the int8 graph.
+    pub tolerance: Tolerance,
 }
 
 impl Parity {
-    /// Whether every figure is within [`TOLERANCE`] and every action matched.
+    /// Whether every figure is within [`Parity::tolerance`] and every action matched.
     pub fn passes(&self) -> bool {
-        let (m, t) = (&self.max_diff, &TOLERANCE);
+        let (m, t) = (&self.max_diff, &self.tolerance);
         self.cases > 0
             && m.x <= t.x
             && m.g <= t.g
@@ -181,7 +205,7 @@ pub fn check(dir: &Path, kernel: Kernel) -> Result<Parity, ParityError> {
 /// Like [`check`] for a bundle already opened from `dir`, handing back the engine it built
 /// (warmed up by the golden cases) so a checked model can go straight into service.
 pub fn check_bundle(dir: &Path, mut bundle: Bundle, kernel: Kernel) -> Result<(Parity, Engine), ParityError> {
-    let cases = load_cases(dir, &bundle.manifest)?;
+    let cases = load_cases_for(dir, &bundle.manifest, bundle.precision)?;
     let mut localize_graph = bundle.localize.take();
     let mut engine = Engine::new(bundle, kernel, Sampling::Greedy);
     let p = run_cases(&mut engine, &cases, localize_graph.as_mut())?;
@@ -190,9 +214,13 @@ pub fn check_bundle(dir: &Path, mut bundle: Bundle, kernel: Kernel) -> Result<(P
 
 /// [`check`] with each of `kernels` on one opening of the bundle (the graphs are loaded and
 /// optimised once: what makes parity affordable under emulation).
-pub fn check_kernels(dir: &Path, kernels: &[Kernel]) -> Result<Vec<(Kernel, Parity)>, ParityError> {
-    let mut bundle = Bundle::open(dir)?;
-    let cases = load_cases(dir, &bundle.manifest)?;
+pub fn check_kernels(
+    dir: &Path,
+    precision: Precision,
+    kernels: &[Kernel],
+) -> Result<Vec<(Kernel, Parity)>, ParityError> {
+    let mut bundle = Bundle::open_with(dir, precision)?;
+    let cases = load_cases_for(dir, &bundle.manifest, precision)?;
     let mut localize_graph = bundle.localize.take();
     let Some(&first) = kernels.first() else { return Ok(Vec::new()) };
     let mut engine = Engine::new(bundle, first, Sampling::Greedy);
@@ -211,7 +239,9 @@ fn run_cases(
     cases: &[GoldenCase],
     mut localize_graph: Option<&mut crate::graph::Graph>,
 ) -> Result<Parity, ParityError> {
-    let mut p = Parity { cases: cases.len(), ..Parity::default() };
+    let precision = engine.precision();
+    let tolerance = if precision == Precision::Int8 { INT8_TOLERANCE } else { TOLERANCE };
+    let mut p = Parity { cases: cases.len(), precision, tolerance, ..Parity::default() };
     for (i, case) in cases.iter().enumerate() {
         let state = case.state.clone().unwrap_or_default();
         let out = engine

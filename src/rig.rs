@@ -19,7 +19,7 @@ use crate::robot::{Arm, ArmDriver, DobotProtocol, Link, Protocol};
 use crate::sim::arms::{SimArm, SimPeer};
 use crate::sim::camera::{SimCamera, View};
 use crate::sim::{layout, SharedWorld, World};
-use crate::swap::{admit, SwapError};
+use crate::swap::{admit, SwapError, Want};
 
 /// A profile that cannot be brought up.
 #[derive(Debug, thiserror::Error)]
@@ -142,7 +142,11 @@ impl Rig {
         // The same checks a hot swap makes (golden parity with every value finite, the
         // camera's frames through the crop and resize rule), before anything moves.
         let order = profile.model.order.as_deref().map(|o| Order::from_name(o).expect("validated"));
-        let (_, brain) = admit(&bundle_dir, (cam.width, cam.height), order, None, Kernel::detect()?)?;
+        let (_, brain) = admit(
+            &bundle_dir,
+            &Want::start((cam.width, cam.height), order, profile.model.precision),
+            Kernel::detect()?,
+        )?;
 
         let view = View::default();
         let (arm, sim) = open_arm(profile, view)?;

@@ -17,7 +17,7 @@ use std::time::{Duration, Instant, SystemTime};
 
 use crossbeam_channel::Sender;
 
-use crate::bundle::{Bundle, BundleError, HeadSpec, Manifest};
+use crate::bundle::{Bundle, BundleError, HeadSpec, Manifest, Precision};
 use crate::golden::{check_bundle, ParityError};
 use crate::localize::{Kernel, Order};
 use crate::pipeline::brain::{EngineBrain, HeadsMismatch};
@@ -55,12 +55,14 @@ pub struct Contract {
     pub state_layout: Vec<String>,
     /// Preference-order override of the profile, applied to the new model too.
     pub order: Option<Order>,
+    /// The vision graph the profile runs (`model.precision`): a replacement must have it.
+    pub precision: Precision,
 }
 
 impl Contract {
     /// The contract of a running bundle fed `frame`-sized images.
-    pub fn of(manifest: &Manifest, frame: (usize, usize), order: Option<Order>) -> Contract {
-        Contract { frame, heads: manifest.heads.clone(), state_layout: manifest.state_layout.clone(), order }
+    pub fn of(manifest: &Manifest, frame: (usize, usize), order: Option<Order>, precision: Precision) -> Contract {
+        Contract { frame, heads: manifest.heads.clone(), state_layout: manifest.state_layout.clone(), order, precision }
     }
 }
 
@@ -127,7 +129,9 @@ pub use crate::pipeline::Prepared;
 /// Opens, checks and warms up the bundle in `dir` against `contract`.
 pub fn prepare(dir: &Path, contract: &Contract, kernel: Kernel, requested_at: Instant) -> Result<Prepared, SwapError> {
     let expect = Expect { heads: &contract.heads, state_layout: &contract.state_layout };
-    let (name, brain) = admit(dir, contract.frame, contract.order, Some(expect), kernel)?;
+    let want =
+        Want { frame: contract.frame, order: contract.order, precision: contract.precision, expect: Some(expect) };
+    let (name, brain) = admit(dir, &want, kernel)?;
     Ok(Prepared { brain: Box::new(brain), name, requested_at })
 }
 
@@ -140,20 +144,36 @@ pub struct Expect<'a> {
     pub state_layout: &'a [String],
 }
 
+/// What [`admit`] holds a bundle to.
+#[derive(Debug, Clone, Copy)]
+pub struct Want<'a> {
+    /// The camera frame size it will be fed.
+    pub frame: (usize, usize),
+    /// Preference-order override (score-prior bundles), if any.
+    pub order: Option<Order>,
+    /// Which vision graph to run.
+    pub precision: Precision,
+    /// For a swap: the running model's action space and state layout.
+    pub expect: Option<Expect<'a>>,
+}
+
+impl Want<'_> {
+    /// A start-up admission: no running model to match.
+    pub fn start(frame: (usize, usize), order: Option<Order>, precision: Precision) -> Want<'static> {
+        Want { frame, order, precision, expect: None }
+    }
+}
+
 /// Holds the bundle in `dir` to everything a model must pass before it may drive an arm,
 /// at start-up and for a swap alike: every file checksummed and inside the bundle, the
 /// graphs checked against the manifest, frames of `frame` size accepted by its crop and
 /// resize rule, the action space and state layout of `expect` (a swap), the PyTorch golden
-/// pairs reproduced within [`crate::golden::TOLERANCE`] with every value finite, and one
-/// warm-up step at the camera's size. Returns the bundle's name and the model.
-pub fn admit(
-    dir: &Path,
-    frame: (usize, usize),
-    order: Option<Order>,
-    expect: Option<Expect<'_>>,
-    kernel: Kernel,
-) -> Result<(String, EngineBrain), SwapError> {
-    let bundle = Bundle::open(dir)?;
+/// pairs reproduced within [`crate::golden::TOLERANCE`] (the int8 graph: within
+/// [`crate::golden::INT8_TOLERANCE`] of onnxruntime's int8 outputs) with every value finite,
+/// and one warm-up step at the camera's size. Returns the bundle's name and the model.
+pub fn admit(dir: &Path, want: &Want<'_>, kernel: Kernel) -> Result<(String, EngineBrain), SwapError> {
+    let Want { frame, order, precision, expect } = *want;
+    let bundle = Bundle::open_with(dir, precision)?;
     let m = &bundle.manifest;
     if let Some(expect) = expect {
         check_expect(dir, m, expect)?;

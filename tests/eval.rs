@@ -26,7 +26,9 @@ fn runtime_accuracy_equals_pytorch_accuracy_on_the_same_scenes() {
         let want = m.source["val_accuracy"].as_float().unwrap();
         let n = m.source["val_n"].as_integer().unwrap() as usize;
         let seed = m.source["val_seed"].as_integer().unwrap() as u64;
-        let r = eval::localization(&dir, n, seed, None, &mial::progress::Progress::hidden()).unwrap();
+        let r =
+            eval::localization(&dir, n, seed, None, mial::bundle::Precision::F32, &mial::progress::Progress::hidden())
+                .unwrap();
         // Both score the same rendered scenes; only a scene whose error sits within float
         // noise of the 8 px edge may flip.
         assert!(
@@ -42,8 +44,11 @@ fn runtime_accuracy_equals_pytorch_accuracy_on_the_same_scenes() {
 #[test]
 fn three_apple_scenes_only_and_bad_counts_are_refused() {
     let Some((dir, _)) = scored_bundles().into_iter().next() else { panic!("no scored bundle") };
-    let r = eval::localization(&dir, 8, 5, Some(3), &mial::progress::Progress::hidden()).unwrap();
+    let r = eval::localization(&dir, 8, 5, Some(3), mial::bundle::Precision::F32, &mial::progress::Progress::hidden())
+        .unwrap();
     assert_eq!((r.n, r.apples), (8, Some(3)));
-    let err = eval::localization(&dir, 8, 5, Some(4), &mial::progress::Progress::hidden()).unwrap_err();
+    let err =
+        eval::localization(&dir, 8, 5, Some(4), mial::bundle::Precision::F32, &mial::progress::Progress::hidden())
+            .unwrap_err();
     assert!(err.to_string().contains("--apples"), "{err}");
 }

@@ -182,9 +182,16 @@ fn sizes_are_bounded_before_tract_or_an_allocation_sees_them() {
     for sprite in ["40", "1000", "-1"] {
         let s = Scratch::of("loc-score-n32");
         s.edit_manifest("sprite = 12", &format!("sprite = {sprite}"));
-        let e = mial::cli::eval::localization(&s.dir, 4, 0, None, &mial::progress::Progress::hidden())
-            .unwrap_err()
-            .to_string();
+        let e = mial::cli::eval::localization(
+            &s.dir,
+            4,
+            0,
+            None,
+            mial::bundle::Precision::F32,
+            &mial::progress::Progress::hidden(),
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("source.sprite"), "sprite {sprite}: {e}");
     }
     let e = mial::cli::eval::localization(
@@ -192,6 +199,7 @@ fn sizes_are_bounded_before_tract_or_an_allocation_sees_them() {
         99_999_999_999,
         0,
         None,
+        mial::bundle::Precision::F32,
         &mial::progress::Progress::hidden(),
     )
     .unwrap_err()

@@ -2,9 +2,11 @@
 //! (preprocess → vision → localizer → policy), with each kernel this CPU supports. Each
 //! bundle is opened once and its cases run through every kernel. `MIAL_PARITY_BUNDLES`
 //! (comma-separated names under models/) restricts the set: the ARM tier under emulation
-//! runs one bundle of every prior and size (.ci/aarch64.sh).
+//! runs one bundle of every prior and size (.ci/aarch64.sh). A bundle with an int8 vision
+//! graph is run a second time on it, against onnxruntime's int8 outputs.
 
-use mial::golden::{self, TOLERANCE};
+use mial::bundle::{Manifest, Precision};
+use mial::golden;
 use mial::localize::Kernel;
 
 #[test]
@@ -18,16 +20,23 @@ fn every_committed_bundle_matches_its_pytorch_golden_outputs() {
         if only.as_ref().is_some_and(|o| !o.contains(&name)) {
             continue;
         }
-        for (kernel, p) in golden::check_kernels(&dir, &kernels).unwrap() {
-            assert!(p.cases >= 2, "{}: too few golden cases", dir.display());
-            assert!(p.passes(), "{} with {kernel:?}: {p:?} exceeds {TOLERANCE:?}", dir.display());
-            eprintln!(
-                "parity {name} {}: |Δg| {:.1e} |Δf| {:.1e} logits {:.1e}",
-                kernel.name(),
-                p.max_diff.g,
-                p.max_diff.f,
-                p.max_diff.logits
-            );
+        let mut precisions = vec![Precision::F32];
+        if Manifest::load(&dir).unwrap().int8.is_some() {
+            precisions.push(Precision::Int8);
+        }
+        for precision in precisions {
+            for (kernel, p) in golden::check_kernels(&dir, precision, &kernels).unwrap() {
+                assert!(p.cases >= 2, "{}: too few golden cases", dir.display());
+                assert!(p.passes(), "{} {precision:?} with {kernel:?}: {p:?} exceeds its tolerance", dir.display());
+                eprintln!(
+                    "parity {name} {} {}: |Δg| {:.1e} |Δf| {:.1e} logits {:.1e}",
+                    precision.name(),
+                    kernel.name(),
+                    p.max_diff.g,
+                    p.max_diff.f,
+                    p.max_diff.logits
+                );
+            }
         }
         checked += 1;
     }

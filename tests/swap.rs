@@ -22,7 +22,7 @@ const MS: Duration = Duration::from_millis(1);
 
 fn contract() -> Contract {
     let b = Bundle::open(model("parity-score")).unwrap();
-    Contract::of(&b.manifest, (48, 32), None)
+    Contract::of(&b.manifest, (48, 32), None, mial::bundle::Precision::F32)
 }
 
 fn kernel() -> Kernel {
@@ -90,7 +90,7 @@ fn a_bundle_with_another_action_space_is_refused() {
 #[test]
 fn a_bundle_that_cannot_take_the_cameras_frames_is_refused() {
     let b = Bundle::open(model("parity-score")).unwrap();
-    let other_camera = Contract::of(&b.manifest, (120, 120), None);
+    let other_camera = Contract::of(&b.manifest, (120, 120), None, mial::bundle::Precision::F32);
     let e = prepare(&model("parity-one-hot"), &other_camera, kernel(), Instant::now()).unwrap_err();
     assert!(matches!(e, SwapError::Input { .. }) && e.to_string().contains("120×120"), "{e}");
 }

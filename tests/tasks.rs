@@ -231,6 +231,7 @@ fn rollout_opts(task: Task, bundle: &str, episodes: usize, order: Option<Order>)
         order,
         record_frames: None,
         arm: SimArm::Magician,
+        precision: mial::bundle::Precision::F32,
         rerun: None,
     }
 }

@@ -16,6 +16,7 @@ mod fake_magician;
 mod fused_ops;
 mod hostile;
 mod hses;
+mod int8;
 mod localize_kernels;
 mod parity;
 mod pipeline;

@@ -43,6 +43,7 @@ pub(crate) struct RawManifest {
     pub actions: Option<RawActions>,
     pub state: Option<RawState>,
     pub golden: Option<RawGolden>,
+    pub int8: Option<RawInt8>,
     #[serde(default)]
     pub source: toml::Table,
     pub files: BTreeMap<String, String>,
@@ -111,6 +112,28 @@ pub(crate) struct RawState {
 pub(crate) struct RawGolden {
     pub cases: usize,
     pub dir: String,
+}
+
+/// `[int8]`: the two names mial reads; every other key is the quantizer's provenance
+/// (calibration data, frames, method), kept for `mial inspect` like `[source]`.
+#[derive(Debug, Deserialize)]
+pub(crate) struct RawInt8 {
+    pub vision: String,
+    pub golden: String,
+    #[serde(flatten)]
+    pub provenance: toml::Table,
+}
+
+/// The optional int8 vision graph (`python -m mial_train.quantize`, docs/bundles.md "int8").
+#[derive(Debug, Clone, PartialEq)]
+pub struct Int8Spec {
+    /// The quantized graph, a drop-in replacement of `vision.onnx` (same input and output).
+    pub vision: String,
+    /// Folder of golden outputs computed by onnxruntime on the quantized graph, for the same
+    /// cases (images, `x`, state) as `[golden]`.
+    pub golden: String,
+    /// Calibration provenance, free-form.
+    pub provenance: toml::Table,
 }
 
 /// Channel order of the image tensor `x`.
@@ -222,6 +245,8 @@ pub struct Manifest {
     pub state_layout: Vec<String>,
     /// Number of golden cases and the directory they live in.
     pub golden: Option<(usize, String)>,
+    /// The int8 vision graph, if the bundle has one.
+    pub int8: Option<Int8Spec>,
     /// Where the bundle came from (free-form, reported by `inspect`).
     pub source: toml::Table,
     /// sha256 (hex) of every file in the bundle, by relative path.
@@ -375,6 +400,7 @@ impl Manifest {
                 return Err(invalid(bundle, "golden.cases", format!("is {}; at most {MAX_GOLDEN_CASES}", g.cases)));
             }
         }
+        let int8 = raw.int8.map(|q| Self::validate_int8(bundle, q, &raw.files, raw.golden.is_some())).transpose()?;
         Ok(Manifest {
             name: raw.name,
             input,
@@ -382,9 +408,33 @@ impl Manifest {
             heads,
             state_layout,
             golden: raw.golden.map(|g| (g.cases, g.dir)),
+            int8,
             source: raw.source,
             files: raw.files,
         })
+    }
+
+    fn validate_int8(
+        bundle: &Path,
+        q: RawInt8,
+        files: &BTreeMap<String, String>,
+        golden: bool,
+    ) -> Result<Int8Spec, BundleError> {
+        if !files.contains_key(&q.vision) {
+            return Err(invalid(bundle, "int8.vision", format!("{:?} is not listed in `files`", q.vision)));
+        }
+        if let Some(why) = super::files::lexical_problem(&q.golden) {
+            return Err(invalid(
+                bundle,
+                "int8.golden",
+                format!("{:?} {why}; it must name a folder inside the bundle", q.golden),
+            ));
+        }
+        if !golden {
+            // The int8 cases reuse `[golden]`'s images and inputs; without them nothing checks the graph.
+            return Err(invalid(bundle, "int8", "needs `[golden]`: its cases are the int8 graph's inputs".into()));
+        }
+        Ok(Int8Spec { vision: q.vision, golden: q.golden, provenance: q.provenance })
     }
 
     fn validate_localization(bundle: &Path, raw: RawLocalization) -> Result<LocalizationSpec, BundleError> {

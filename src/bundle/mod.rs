@@ -20,8 +20,8 @@ pub(crate) use files::{read_limited, read_verified};
 pub use files::{MAX_FILE_BYTES, MAX_MANIFEST_BYTES};
 
 pub use manifest::{
-    ChannelOrder, HeadSpec, InputSpec, LocalizationSpec, Manifest, Resize, SoftmaxSpec, MAX_CLASSES, MAX_HEADS,
-    SCHEMA_VERSION,
+    ChannelOrder, HeadSpec, InputSpec, Int8Spec, LocalizationSpec, Manifest, Resize, SoftmaxSpec, MAX_CLASSES,
+    MAX_HEADS, SCHEMA_VERSION,
 };
 
 #[cfg(feature = "inference")]
@@ -208,6 +208,40 @@ pub enum BundleError {
     },
 }
 
+/// Which vision graph a bundle runs: the exported f32 graph, or the optional int8 one
+/// (`[int8]`, quantized after training). Everything after the vision graph is f32 either way.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// `vision.onnx` (default).
+    #[default]
+    F32,
+    /// `[int8] vision`, checked against `[int8] golden` with [`crate::golden::INT8_TOLERANCE`].
+    Int8,
+}
+
+impl Precision {
+    /// The names the profile and the command line take.
+    pub const NAMES: &'static [&'static str] = &["f32", "int8"];
+
+    /// Parses `f32` or `int8`.
+    pub fn from_name(name: &str) -> Option<Precision> {
+        match name {
+            "f32" => Some(Precision::F32),
+            "int8" => Some(Precision::Int8),
+            _ => None,
+        }
+    }
+
+    /// The name, as [`Precision::from_name`] takes it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Precision::F32 => "f32",
+            Precision::Int8 => "int8",
+        }
+    }
+}
+
 /// A loaded, verified bundle: the manifest and the optimised graphs.
 #[cfg(feature = "inference")]
 pub struct Bundle {
@@ -215,7 +249,9 @@ pub struct Bundle {
     pub dir: PathBuf,
     /// The validated manifest.
     pub manifest: Manifest,
-    /// `vision.onnx`: x → g (or → f for regression bundles).
+    /// The vision graph it runs.
+    pub precision: Precision,
+    /// `vision.onnx` (or the int8 graph): x → g (or → f for regression bundles).
     pub vision: Graph,
     /// `localize.onnx`, the reference localization graph (spatial-softmax bundles only).
     pub localize: Option<Graph>,
@@ -252,9 +288,9 @@ impl Manifest {
     }
 
     /// Checks every listed file against its sha256, and that the graphs the bundle's kind
-    /// requires are listed at all. Returns the bytes of those graphs, as checked: tract
-    /// parses exactly what was hashed.
-    pub fn verify_checksums(&self, dir: &Path) -> Result<BTreeMap<&'static str, Vec<u8>>, BundleError> {
+    /// requires are listed at all. Returns the bytes of those graphs (and of the int8 graph,
+    /// when there is one), as checked: tract parses exactly what was hashed.
+    pub fn verify_checksums(&self, dir: &Path) -> Result<BTreeMap<String, Vec<u8>>, BundleError> {
         let required = required_files(self);
         for file in &required {
             if !self.files.contains_key(*file) {
@@ -265,11 +301,12 @@ impl Manifest {
                 });
             }
         }
+        let int8 = self.int8.as_ref().map(|q| q.vision.as_str());
         let mut graphs = BTreeMap::new();
         for file in self.files.keys() {
             let bytes = read_verified(dir, self, file)?;
-            if let Some(name) = required.iter().find(|r| **r == file.as_str()) {
-                graphs.insert(*name, bytes);
+            if required.contains(&file.as_str()) || int8 == Some(file.as_str()) {
+                graphs.insert(file.clone(), bytes);
             }
         }
         Ok(graphs)
@@ -283,22 +320,41 @@ impl Manifest {
 
 #[cfg(feature = "inference")]
 impl Bundle {
-    /// Loads and verifies the bundle in `dir`.
+    /// Loads and verifies the bundle in `dir`, running `vision.onnx`.
     pub fn open(dir: impl AsRef<Path>) -> Result<Bundle, BundleError> {
+        Bundle::open_with(dir, Precision::F32)
+    }
+
+    /// Loads and verifies the bundle in `dir`, running the vision graph of `precision`; a
+    /// bundle without `[int8]` is refused for [`Precision::Int8`].
+    pub fn open_with(dir: impl AsRef<Path>, precision: Precision) -> Result<Bundle, BundleError> {
         let dir = dir.as_ref();
         let manifest = Manifest::load(dir)?;
+        let vision_file = match (precision, &manifest.int8) {
+            (Precision::F32, _) => "vision.onnx".to_string(),
+            (Precision::Int8, Some(q)) => q.vision.clone(),
+            (Precision::Int8, None) => {
+                return Err(BundleError::Invalid {
+                    bundle: dir.to_path_buf(),
+                    field: "int8",
+                    why: "is absent, so the bundle has no int8 vision graph (precision = \"int8\" was asked for); \
+                          add one with `python -m mial_train.quantize` or run it at f32"
+                        .into(),
+                })
+            }
+        };
         let mut graphs = manifest.verify_checksums(dir)?;
-        let mut bytes =
-            |file: &'static str| graphs.remove(file).expect("verify_checksums returns every required graph");
+        let mut bytes = |file: &str| graphs.remove(file).expect("verify_checksums returns every required graph");
         let input = &manifest.input;
         let x_shape = [1, 3, input.height, input.width];
+        let vision_bytes = bytes(&vision_file);
         let (vision, localize) = match &manifest.localization {
             LocalizationSpec::SpatialSoftmax(s) => {
                 let g_shape = [1, s.channels, s.height, s.width];
                 let vision = Graph::load(
                     dir,
-                    &bytes("vision.onnx"),
-                    &GraphSpec::new("vision.onnx", &[("x", &x_shape)], &[("g", &g_shape)]),
+                    &vision_bytes,
+                    &GraphSpec::new(&vision_file, &[("x", &x_shape)], &[("g", &g_shape)]),
                 )?;
                 let localize = Graph::load(
                     dir,
@@ -314,8 +370,8 @@ impl Bundle {
             LocalizationSpec::Regression { .. } => {
                 let vision = Graph::load(
                     dir,
-                    &bytes("vision.onnx"),
-                    &GraphSpec::new("vision.onnx", &[("x", &x_shape)], &[("f", &[1, 2])]),
+                    &vision_bytes,
+                    &GraphSpec::new(&vision_file, &[("x", &x_shape)], &[("f", &[1, 2])]),
                 )?;
                 (vision, None)
             }
@@ -335,6 +391,6 @@ impl Bundle {
                 ),
             )?)
         };
-        Ok(Bundle { dir: dir.to_path_buf(), manifest, vision, localize, policy })
+        Ok(Bundle { dir: dir.to_path_buf(), manifest, precision, vision, localize, policy })
     }
 }

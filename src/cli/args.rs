@@ -6,6 +6,7 @@ use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
 
+use crate::bundle::Precision;
 use crate::localize::Order;
 
 /// mial runs multi-instance-aware imitation-learning policies (a CNN, a spatial softmax
@@ -68,6 +69,9 @@ pub enum Command {
         /// Timed steps (a tenth more run first as warm-up).
         #[arg(long, default_value_t = 100)]
         runs: usize,
+        /// Vision graph: f32 (vision.onnx) or int8 (the bundle's quantized graph).
+        #[arg(long, default_value = "f32", value_parser = parse_precision)]
+        precision: Precision,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -258,6 +262,9 @@ pub enum EvalCommand {
         /// Only scenes with exactly K apples (3: the paper's Fig. 7 generalisation).
         #[arg(long, value_name = "K")]
         apples: Option<usize>,
+        /// Vision graph: f32 (vision.onnx) or int8 (the bundle's quantized graph).
+        #[arg(long, default_value = "f32", value_parser = parse_precision)]
+        precision: Precision,
         /// Print one JSON object (accuracy as a fraction).
         #[arg(long)]
         json: bool,
@@ -292,6 +299,10 @@ pub enum EvalCommand {
         /// The simulated arm: magician (serial) or motomini (HSES over UDP).
         #[arg(long, default_value = "magician", value_parser = parse_arm)]
         arm: crate::sim::arms::SimArm,
+        /// Vision graph: f32 (vision.onnx) or int8 (the bundle's quantized graph, held to
+        /// its own golden parity first).
+        #[arg(long, default_value = "f32", value_parser = parse_precision)]
+        precision: Precision,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -303,6 +314,11 @@ pub enum EvalCommand {
         #[arg(long, value_name = "ADDR")]
         rerun_connect: Option<String>,
     },
+}
+
+/// `--precision`: f32 or int8.
+pub fn parse_precision(s: &str) -> Result<Precision, String> {
+    Precision::from_name(s).ok_or_else(|| format!("expected one of {}", Precision::NAMES.join(", ")))
 }
 
 /// `--arm`: a simulated arm by name.

@@ -9,7 +9,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use super::CliError;
-use crate::bundle::Bundle;
+use crate::bundle::{Bundle, Precision};
 use crate::engine::Engine;
 use crate::golden::load_cases;
 use crate::localize::Kernel;
@@ -21,12 +21,12 @@ fn percentile(sorted: &[Duration], q: f64) -> f64 {
 }
 
 /// Runs the bundle's first golden case `runs` times after `runs / 10` warm-up steps.
-pub fn run(dir: &Path, runs: usize, json: bool, out: &mut impl Write) -> Result<(), CliError> {
+pub fn run(dir: &Path, runs: usize, precision: Precision, json: bool, out: &mut impl Write) -> Result<(), CliError> {
     if runs == 0 {
         return Err(CliError::Usage { flag: "--runs", why: "must be at least 1".into() });
     }
     let kernel = Kernel::detect()?;
-    let bundle = Bundle::open(dir)?;
+    let bundle = Bundle::open_with(dir, precision)?;
     let case = load_cases(dir, &bundle.manifest)?
         .into_iter()
         .next()

@@ -40,7 +40,7 @@ pub fn run(args: Args, out: &mut impl Write) -> Result<(), CliError> {
                 out,
             )
         }
-        Command::Bench { bundle, runs, json } => super::bench::run(&bundle, runs, json, out),
+        Command::Bench { bundle, runs, precision, json } => super::bench::run(&bundle, runs, precision, json, out),
         Command::Synth(SynthCommand::Localization { split, n, seed, out: dir, size, png }) => {
             let split = if split == "train" { Split::Train } else { Split::Test };
             super::synth::command(&super::synth::SynthOptions { split, n, seed, out: &dir, size, png }, out)
@@ -69,17 +69,27 @@ pub fn run(args: Args, out: &mut impl Write) -> Result<(), CliError> {
             order,
             record_frames,
             arm,
+            precision,
             json,
             rerun,
             rerun_connect,
         }) => {
             let rerun = super::rerun::target(rerun, rerun_connect);
-            let opts =
-                super::rollout::RolloutOptions { task, bundle, episodes, seed, order, record_frames, arm, rerun };
+            let opts = super::rollout::RolloutOptions {
+                task,
+                bundle,
+                episodes,
+                seed,
+                order,
+                record_frames,
+                arm,
+                precision,
+                rerun,
+            };
             super::rollout::command(&opts, json, out)
         }
-        Command::Eval(EvalCommand::Localization { bundle, n, seed, apples, json }) => {
-            super::eval::command(&bundle, n, seed, apples, json, out)
+        Command::Eval(EvalCommand::Localization { bundle, n, seed, apples, precision, json }) => {
+            super::eval::command(&bundle, n, seed, apples, precision, json, out)
         }
         Command::Completions { shell } => {
             clap_complete::generate(shell, &mut Args::command(), "mial", out);

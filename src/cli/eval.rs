@@ -6,7 +6,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use super::CliError;
-use crate::bundle::Bundle;
+use crate::bundle::{Bundle, Precision};
 use crate::engine::Engine;
 use crate::localize::Kernel;
 use crate::policy::Sampling;
@@ -33,6 +33,8 @@ pub struct LocalizationReport {
     pub seed: u64,
     /// Forced apple count, if any.
     pub apples: Option<usize>,
+    /// The vision graph that ran.
+    pub precision: Precision,
     /// Fraction of hits.
     pub accuracy: f64,
     /// Mean Euclidean error in pixels.
@@ -47,18 +49,20 @@ pub fn command(
     n: usize,
     seed: u64,
     apples: Option<usize>,
+    precision: Precision,
     json: bool,
     out: &mut impl Write,
 ) -> Result<(), CliError> {
     let progress = if json { Progress::hidden() } else { Progress::new(n as u64, "eval scenes") };
-    let r = localization(bundle, n, seed, apples, &progress)?;
+    let r = localization(bundle, n, seed, apples, precision, &progress)?;
     if json {
         writeln!(out, "{}", serde_json::to_string(&r).expect("report serialises"))?;
     } else {
         writeln!(
             out,
-            "{}: accuracy {:.2} % over {} scenes (seed {}), mean error {:.2} px, median {:.2} ms/scene",
+            "{} ({}): accuracy {:.2} % over {} scenes (seed {}), mean error {:.2} px, median {:.2} ms/scene",
             r.bundle,
+            r.precision.name(),
             r.accuracy * 100.0,
             r.n,
             r.seed,
@@ -75,6 +79,7 @@ pub fn localization(
     n: usize,
     seed: u64,
     apples: Option<usize>,
+    precision: Precision,
     progress: &Progress,
 ) -> Result<LocalizationReport, CliError> {
     if !(1..=MAX_SCENES).contains(&n) {
@@ -83,7 +88,7 @@ pub fn localization(
     if apples.is_some_and(|k| !(1..=3).contains(&k)) {
         return Err(CliError::Usage { flag: "--apples", why: "must be 1, 2 or 3".into() });
     }
-    let bundle = Bundle::open(dir)?;
+    let bundle = Bundle::open_with(dir, precision)?;
     let input = bundle.manifest.input.clone();
     if input.width != input.height {
         return Err(CliError::Usage {
@@ -115,7 +120,7 @@ pub fn localization(
             .map(|t| {
                 let (renderer, done) = (&renderer, &done);
                 scope.spawn(move || -> Result<Vec<SceneError>, CliError> {
-                    let mut engine = Engine::new(Bundle::open(dir)?, kernel, Sampling::Greedy);
+                    let mut engine = Engine::new(Bundle::open_with(dir, precision)?, kernel, Sampling::Greedy);
                     let (lo, hi) = (n * t / threads, n * (t + 1) / threads);
                     let mut out = Vec::with_capacity(hi - lo);
                     for i in lo..hi {
@@ -156,6 +161,7 @@ pub fn localization(
         n,
         seed,
         apples,
+        precision,
         accuracy: hits as f64 / n as f64,
         mean_px_error: err_sum / n as f64,
         median_ms: times[n / 2].as_secs_f64() * 1e3,

@@ -6,8 +6,8 @@ use std::path::Path;
 use tract_onnx::prelude::*;
 
 use super::CliError;
-use crate::bundle::{Bundle, LocalizationSpec};
-use crate::golden::{self, TOLERANCE};
+use crate::bundle::{Bundle, LocalizationSpec, Precision};
+use crate::golden;
 use crate::graph::Graph;
 use crate::localize::{Kernel, Prior};
 
@@ -31,6 +31,15 @@ pub fn run(dir: &Path, json: bool, out: &mut impl Write) -> Result<(), CliError>
     let kernel = Kernel::detect()?;
     let bundle = Bundle::open(dir)?;
     let parity = golden::check(dir, kernel)?;
+    // The int8 graph, when there is one, is checked as strictly as the f32 one: it is what
+    // `precision = "int8"` would put on the arm.
+    let int8 = match bundle.manifest.int8 {
+        Some(_) => {
+            let b = Bundle::open_with(dir, Precision::Int8)?;
+            Some(golden::check_bundle(dir, b, kernel)?.0)
+        }
+        None => None,
+    };
     let m = &bundle.manifest;
     let graphs: Vec<&Graph> =
         [Some(&bundle.vision), bundle.localize.as_ref(), bundle.policy.as_ref()].into_iter().flatten().collect();
@@ -47,11 +56,15 @@ pub fn run(dir: &Path, json: bool, out: &mut impl Write) -> Result<(), CliError>
             "checksums": "ok",
             "kernel": kernel.name(),
             "parity": parity,
-            "tolerance": TOLERANCE,
+            "tolerance": parity.tolerance,
             "parity_ok": parity.passes(),
+            "int8": m.int8.as_ref().map(|q| serde_json::json!({
+                "vision": q.vision, "golden": q.golden, "provenance": q.provenance,
+                "parity": int8, "parity_ok": int8.as_ref().map(golden::Parity::passes),
+            })),
         });
         writeln!(out, "{doc}")?;
-        return verdict(dir, &parity);
+        return verdict(dir, &parity, int8.as_ref());
     }
     writeln!(out, "bundle    {} ({})", m.name, dir.display())?;
     for (k, v) in &m.source {
@@ -92,19 +105,30 @@ pub fn run(dir: &Path, json: bool, out: &mut impl Write) -> Result<(), CliError>
         writeln!(out, "            out {}", o.join(", "))?;
     }
     writeln!(out, "checksums {} files, all sha256 match", m.files.len())?;
-    let d = &parity.max_diff;
+    print_parity(out, "parity   ", &parity)?;
+    if let (Some(q), Some(p)) = (&m.int8, &int8) {
+        let prov: Vec<String> = q.provenance.iter().map(|(k, v)| format!("{k} = {v}")).collect();
+        writeln!(out, "int8      {} (golden {}): {}", q.vision, q.golden, prov.join(", "))?;
+        print_parity(out, "          ", p)?;
+    }
+    verdict(dir, &parity, int8.as_ref())
+}
+
+fn print_parity(out: &mut impl Write, lead: &str, p: &golden::Parity) -> Result<(), CliError> {
+    let d = &p.max_diff;
     writeln!(
         out,
-        "parity    {} golden case(s): max |Δx| {:.1e}, |Δg| {:.1e}, |Δf| {:.1e}, Δlogits (relative) {:.1e}, kernel vs localize.onnx {:.1e}, actions equal {}/{} → {}",
-        parity.cases, d.x, d.g, d.f, d.logits, parity.kernel_vs_graph, parity.actions_equal, parity.cases,
-        if parity.passes() { "OK" } else { "FAIL" }
+        "{lead} {} golden case(s) at {}: max |Δx| {:.1e}, |Δg| {:.1e}, |Δf| {:.1e}, Δlogits (relative) {:.1e}, kernel vs localize.onnx {:.1e}, actions equal {}/{} → {}",
+        p.cases, p.precision.name(), d.x, d.g, d.f, d.logits, p.kernel_vs_graph, p.actions_equal, p.cases,
+        if p.passes() { "OK" } else { "FAIL" }
     )?;
-    verdict(dir, &parity)
+    Ok(())
 }
 
 /// A failed parity is a failed inspection: the exit status says so, not only the text.
-fn verdict(dir: &Path, parity: &golden::Parity) -> Result<(), CliError> {
-    Ok(crate::swap::SwapError::from_parity(dir, parity)?)
+fn verdict(dir: &Path, parity: &golden::Parity, int8: Option<&golden::Parity>) -> Result<(), CliError> {
+    crate::swap::SwapError::from_parity(dir, parity)?;
+    Ok(int8.map(|p| crate::swap::SwapError::from_parity(dir, p)).transpose().map(|_| ())?)
 }
 
 fn localization_json(l: &LocalizationSpec) -> serde_json::Value {

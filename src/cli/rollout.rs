@@ -8,7 +8,7 @@ use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 
 use super::CliError;
-use crate::bundle::{LocalizationSpec, Manifest};
+use crate::bundle::{LocalizationSpec, Manifest, Precision};
 use crate::capture::Frame;
 use crate::clock::FastClock;
 use crate::config::Profile;
@@ -20,6 +20,7 @@ use crate::progress::Progress;
 use crate::robot::Gripper;
 use crate::sim::episode::{self, EpisodeOutcome, EpisodeSpec};
 use crate::sim::task::Task;
+use crate::swap::Want;
 
 /// Options of `mial eval rollout`.
 #[derive(Debug, Clone)]
@@ -39,6 +40,8 @@ pub struct RolloutOptions {
     pub record_frames: Option<PathBuf>,
     /// The simulated arm.
     pub arm: crate::sim::arms::SimArm,
+    /// Which vision graph runs (`--precision`).
+    pub precision: Precision,
     /// A Rerun recording of every episode (`--rerun`, `--rerun-connect`).
     pub rerun: Option<RerunTarget>,
 }
@@ -52,6 +55,8 @@ pub struct RolloutReport {
     pub bundle: String,
     /// Episodes run.
     pub episodes: usize,
+    /// The vision graph that ran.
+    pub precision: Precision,
     /// Seed of the first layout.
     pub seed: u64,
     /// Preference order naming the target.
@@ -173,7 +178,7 @@ pub fn run(opts: &RolloutOptions, progress: &Progress) -> Result<RolloutReport, 
     }
     // Opened once and held to the checks a deployed model passes (golden parity, finite
     // outputs); every episode runs the same model.
-    let (_, brain) = crate::swap::admit(&opts.bundle, (w, h), opts.order, None, kernel)?;
+    let (_, brain) = crate::swap::admit(&opts.bundle, &Want::start((w, h), opts.order, opts.precision), kernel)?;
     let film = Arc::new(Mutex::new(Vec::new()));
     let (tap, rerun) = super::rerun::start(opts.rerun.as_ref(), "rollout")?.unzip();
     let counts = tap.as_ref().map(Tap::count_tap);
@@ -218,6 +223,7 @@ fn summarise(opts: &RolloutOptions, order: Order, outcomes: Vec<EpisodeOutcome>)
         task: opts.task.name(),
         bundle: opts.bundle.display().to_string(),
         episodes: outcomes.len(),
+        precision: opts.precision,
         seed: opts.seed,
         order: order.name(),
         success_rate: wins.len() as f64 / n,

@@ -11,6 +11,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use super::CliError;
+use crate::bundle::Precision;
 use crate::clock::FastClock;
 use crate::config::Profile;
 use crate::localize::Kernel;
@@ -25,6 +26,7 @@ use crate::sim::dobot_peer::DobotPeer;
 use crate::sim::faults::{Fault, FaultyBrain, FaultyCamera, FaultyPort, Plan};
 use crate::sim::yrc_peer::ALARM_OUT_OF_RANGE;
 use crate::sim::{layout, SharedWorld, World, ALARM_UNREACHABLE};
+use crate::swap::Want;
 
 /// Options of `mial soak`.
 #[derive(Debug, Clone)]
@@ -172,10 +174,10 @@ pub fn run(opts: &SoakOptions, out: &mut impl Write) -> Result<SoakReport, CliEr
     let limits = profile.limits();
     let manifest = crate::bundle::Manifest::load(&opts.bundle)?;
     let (w, h) = (manifest.input.width, manifest.input.height);
-    let contract = crate::swap::Contract::of(&manifest, (w, h), None);
+    let contract = crate::swap::Contract::of(&manifest, (w, h), None, Precision::F32);
     let kernel = Kernel::detect()?;
     // Opened once and checked as a deployed model is; every segment runs the same model.
-    let (_, model) = crate::swap::admit(&opts.bundle, (w, h), None, None, kernel)?;
+    let (_, model) = crate::swap::admit(&opts.bundle, &Want::start((w, h), None, Precision::F32), kernel)?;
     let model = SharedBrain::new(model);
     let plan = Plan::random(opts.seed, opts.ticks, &opts.faults);
     let mut report = SoakReport { arm: opts.arm.name(), ..SoakReport::default() };
