@@ -40,10 +40,11 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=200)
     ap.add_argument("--tract-ms", type=float, help="tract's median for the same graph, to print the ratio")
     ap.add_argument("--medians", action="store_true", help="print only the medians, one per thread count")
+    ap.add_argument("--graph", default="vision.onnx", help="graph file in the bundle (vision-int8.onnx: the int8 one)")
     a = ap.parse_args()
     x = np.load(a.bundle / "golden" / "00" / "x.npy")
     for threads in a.threads:
-        ms = sorted(time_session(a.bundle / "vision.onnx", x, threads, a.runs))
+        ms = sorted(time_session(a.bundle / a.graph, x, threads, a.runs))
         med, p90 = statistics.median(ms), ms[int(0.9 * len(ms))]
         if a.medians:
             print(f"{med:.3f}", end=" " if threads != a.threads[-1] else "\n")

@@ -73,6 +73,8 @@ pub struct RolloutReport {
     pub outside_box: u64,
     /// Fraction of episodes in which the arm went for the instance the order names.
     pub chose_named_instance: f64,
+    /// The layouts where another instance lies within one feature-map row of the target.
+    pub row_boundary: RowBoundary,
     /// Median model time per tick over all episodes, ms.
     pub median_vision_ms: f64,
     /// Median over the failed episodes of how far from done each ended, mm (0 if none failed).
@@ -142,7 +144,8 @@ pub fn command(opts: &RolloutOptions, json: bool, out: &mut impl Write) -> Resul
         out,
         "{} on {}: success {:.1} % over {} episodes (seeds {}..), {:.1} ticks/episode, {} misses, \
          named instance chosen {:.1} % (order {}), failed episodes ended {:.0} mm short (median), \
-         median model {:.1} ms",
+         median model {:.1} ms ({}); another instance within one map row of the target in {} episodes: \
+         named one chosen in {}, done in {}",
         r.task,
         r.bundle,
         r.success_rate * 100.0,
@@ -153,7 +156,11 @@ pub fn command(opts: &RolloutOptions, json: bool, out: &mut impl Write) -> Resul
         r.chose_named_instance * 100.0,
         r.order,
         r.median_shortfall_failed_mm,
-        r.median_vision_ms
+        r.median_vision_ms,
+        r.precision.name(),
+        r.row_boundary.episodes,
+        r.row_boundary.chose_named,
+        r.row_boundary.succeeded
     )?;
     Ok(())
 }
@@ -216,6 +223,29 @@ pub fn run(opts: &RolloutOptions, progress: &Progress) -> Result<RolloutReport, 
     Ok(report)
 }
 
+/// Episodes whose target has a rival instance within one feature-map row (where raster order
+/// turns on a row boundary), and how the policy chose on them.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct RowBoundary {
+    /// Episodes with at least one such rival.
+    pub episodes: usize,
+    /// Of those, the episodes in which the arm went for the instance the order names.
+    pub chose_named: usize,
+    /// Of those, the successful episodes.
+    pub succeeded: usize,
+}
+
+impl RowBoundary {
+    fn of(outcomes: &[EpisodeOutcome]) -> RowBoundary {
+        let near: Vec<&EpisodeOutcome> = outcomes.iter().filter(|o| o.rivals_within_a_row > 0).collect();
+        RowBoundary {
+            episodes: near.len(),
+            chose_named: near.iter().filter(|o| o.engaged == o.target).count(),
+            succeeded: near.iter().filter(|o| o.success).count(),
+        }
+    }
+}
+
 fn summarise(opts: &RolloutOptions, order: Order, outcomes: Vec<EpisodeOutcome>) -> RolloutReport {
     let n = outcomes.len() as f64;
     let wins: Vec<&EpisodeOutcome> = outcomes.iter().filter(|o| o.success).collect();
@@ -236,6 +266,7 @@ fn summarise(opts: &RolloutOptions, order: Order, outcomes: Vec<EpisodeOutcome>)
         misses: outcomes.iter().map(|o| o.misses).sum(),
         outside_box: outcomes.iter().map(|o| o.outside_box).sum(),
         chose_named_instance: outcomes.iter().filter(|o| o.engaged == o.target).count() as f64 / n,
+        row_boundary: RowBoundary::of(&outcomes),
         median_vision_ms: median(outcomes.iter().map(|o| o.median_vision_ms)),
         median_shortfall_failed_mm: median(outcomes.iter().filter(|o| !o.success).map(|o| o.shortfall_mm as f64)),
         outcomes,

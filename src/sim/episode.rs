@@ -93,6 +93,9 @@ pub struct EpisodeOutcome {
     pub target: usize,
     /// Index of the instance the arm went for (see [`Task::engaged`]).
     pub engaged: usize,
+    /// Other instances of the target's kind within one feature-map row of it
+    /// ([`crate::sim::task::rivals_within_a_row`]).
+    pub rivals_within_a_row: usize,
     /// How far from done it ended, mm (see [`Task::shortfall_mm`]).
     pub shortfall_mm: f32,
     /// Why the loop ended early, if it did (an alarm, a lost link).
@@ -172,6 +175,7 @@ pub fn run(
         outside_box: peer_stats.outside_box,
         target,
         engaged: spec.task.engaged(&w, &objects),
+        rivals_within_a_row: crate::sim::task::rivals_within_a_row(&objects, target, spec.grid),
         shortfall_mm: spec.task.shortfall_mm(&w, &objects, target),
         error: result.err().map(|e| e.to_string()),
         median_vision_ms: stats.histogram(pipeline::Stage::Vision).quantile(0.5).as_secs_f64() * 1e3,

@@ -238,6 +238,17 @@ pub fn cell(x: f32, y: f32, grid: (usize, usize)) -> (usize, usize) {
     (clamp(v, grid.0), clamp(u, grid.1))
 }
 
+/// How many other instances of the target's kind lie within one feature-map row of it (cell
+/// rows differing by at most 1): the layouts where raster order turns on a row boundary, so a
+/// keypoint off by one row picks another instance.
+pub fn rivals_within_a_row(objects: &[Object], target: usize, grid: (usize, usize)) -> usize {
+    let row = |o: &Object| cell(o.x, o.y, grid).0;
+    let t = &objects[target];
+    (0..objects.len())
+        .filter(|&i| i != target && objects[i].kind == t.kind && row(&objects[i]).abs_diff(row(t)) <= 1)
+        .count()
+}
+
 /// The target instance the preference `order` picks: the first in that order of cells on the
 /// feature grid (docs/bundles.md: raster order is defined on the feature-map grid).
 pub fn target_index(objects: &[Object], grid: (usize, usize), order: Order) -> usize {
@@ -249,4 +260,32 @@ pub fn target_index(objects: &[Object], grid: (usize, usize), order: Order) -> u
         .filter(|&i| objects[i].kind == ObjectKind::Target)
         .min_by(|&a, &b| score(&objects[a]).total_cmp(&score(&objects[b])))
         .expect("a task layout has targets")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An object of `kind` at the centre of map cell (row, col) of `grid`, placed through the
+    /// camera's own inverse mapping.
+    fn at(row: usize, col: usize, grid: (usize, usize), kind: ObjectKind) -> Object {
+        let (u, v) = ((col as f32 + 0.5) / grid.1 as f32, (row as f32 + 0.5) / grid.0 as f32);
+        let (x, y) = TASK_VIEW.to_table(u, v);
+        Object { kind, x, y, held: false }
+    }
+
+    #[test]
+    fn rivals_are_the_same_kind_within_one_map_row_of_the_target() {
+        let grid = (24, 24);
+        let objects = [
+            at(10, 3, grid, ObjectKind::Target),
+            at(11, 20, grid, ObjectKind::Target),       // one row below: a rival
+            at(9, 12, grid, ObjectKind::Target),        // one row above: a rival
+            at(12, 3, grid, ObjectKind::Target),        // two rows below: not
+            at(10, 6, grid, ObjectKind::Distractor(1)), // same row, another kind: not
+        ];
+        assert_eq!(cell(objects[1].x, objects[1].y, grid), (11, 20));
+        assert_eq!(rivals_within_a_row(&objects, 0, grid), 2);
+        assert_eq!(rivals_within_a_row(&objects, 3, grid), 1);
+    }
 }
