@@ -301,51 +301,7 @@ impl Manifest {
     }
 
     fn validate(bundle: &Path, raw: RawManifest) -> Result<Manifest, BundleError> {
-        let input = &raw.input;
-        let side = 1..=MAX_INPUT_SIDE as u32;
-        if !side.contains(&input.width) || !side.contains(&input.height) {
-            return Err(invalid(
-                bundle,
-                "input.width",
-                format!("{}×{}: each side must be 1 to {MAX_INPUT_SIDE}", input.width, input.height),
-            ));
-        }
-        if input.std.iter().any(|s| !s.is_finite() || *s == 0.0) || input.mean.iter().any(|m| !m.is_finite()) {
-            return Err(invalid(bundle, "input.std", "mean/std must be finite, std non-zero".into()));
-        }
-        let input = InputSpec {
-            width: input.width as usize,
-            height: input.height as usize,
-            channel_order: pick(
-                bundle,
-                "input.channel_order",
-                &input.channel_order,
-                &[("rgb", ChannelOrder::Rgb), ("bgr", ChannelOrder::Bgr)],
-                &["rgb", "bgr"],
-            )?,
-            resize: pick(
-                bundle,
-                "input.resize",
-                &input.resize,
-                &[("none", Resize::None), ("nearest", Resize::Nearest)],
-                &["none", "nearest"],
-            )?,
-            mean: input.mean,
-            std: input.std,
-            crop: match input.crop {
-                Some([_, _, 0, _] | [_, _, _, 0]) => {
-                    return Err(invalid(bundle, "input.crop", "width and height must be at least 1".into()))
-                }
-                Some([x, y, w, h]) if x.saturating_add(w) > 4096 || y.saturating_add(h) > 4096 => {
-                    return Err(invalid(
-                        bundle,
-                        "input.crop",
-                        "must lie inside a 4096×4096 frame (the largest camera mial takes)".into(),
-                    ))
-                }
-                c => c.map(|c| c.map(|v| v as usize)),
-            },
-        };
+        let input = Self::validate_input(bundle, &raw.input)?;
         let localization = Self::validate_localization(bundle, raw.localization)?;
         let (heads, state_layout) = match raw.actions {
             None => (Vec::new(), Vec::new()),
@@ -411,6 +367,53 @@ impl Manifest {
             int8,
             source: raw.source,
             files: raw.files,
+        })
+    }
+
+    fn validate_input(bundle: &Path, input: &RawInput) -> Result<InputSpec, BundleError> {
+        let side = 1..=MAX_INPUT_SIDE as u32;
+        if !side.contains(&input.width) || !side.contains(&input.height) {
+            return Err(invalid(
+                bundle,
+                "input.width",
+                format!("{}×{}: each side must be 1 to {MAX_INPUT_SIDE}", input.width, input.height),
+            ));
+        }
+        if input.std.iter().any(|s| !s.is_finite() || *s == 0.0) || input.mean.iter().any(|m| !m.is_finite()) {
+            return Err(invalid(bundle, "input.std", "mean/std must be finite, std non-zero".into()));
+        }
+        Ok(InputSpec {
+            width: input.width as usize,
+            height: input.height as usize,
+            channel_order: pick(
+                bundle,
+                "input.channel_order",
+                &input.channel_order,
+                &[("rgb", ChannelOrder::Rgb), ("bgr", ChannelOrder::Bgr)],
+                &["rgb", "bgr"],
+            )?,
+            resize: pick(
+                bundle,
+                "input.resize",
+                &input.resize,
+                &[("none", Resize::None), ("nearest", Resize::Nearest)],
+                &["none", "nearest"],
+            )?,
+            mean: input.mean,
+            std: input.std,
+            crop: match input.crop {
+                Some([_, _, 0, _] | [_, _, _, 0]) => {
+                    return Err(invalid(bundle, "input.crop", "width and height must be at least 1".into()))
+                }
+                Some([x, y, w, h]) if x.saturating_add(w) > 4096 || y.saturating_add(h) > 4096 => {
+                    return Err(invalid(
+                        bundle,
+                        "input.crop",
+                        "must lie inside a 4096×4096 frame (the largest camera mial takes)".into(),
+                    ))
+                }
+                c => c.map(|c| c.map(|v| v as usize)),
+            },
         })
     }
 
