@@ -222,8 +222,11 @@ fn mial_run_drives_the_simulated_motomini_through_the_loop_inside_the_box() {
             &format!("{:?}", root.join("models/paper-score-120").display().to_string()),
             1,
         )
-        // Room for a loaded test machine (a reply later than the timeout ends the run).
-        .replacen("reply_timeout_ms = 50", "reply_timeout_ms = 150", 1);
+        // Room for a loaded test machine (a reply later than the timeout ends the run): the
+        // test is about the protocol, not the rate, so the wire runs at 1 Hz with a timeout a
+        // busy debug build cannot miss (the fast clock skips the idle time between ticks).
+        .replacen("reply_timeout_ms = 50", "reply_timeout_ms = 800", 1)
+        .replacen("rate_hz = 5.0", "rate_hz = 1.0", 1);
     let dir = tempfile::tempdir().unwrap();
     let profile = dir.path().join("motomini-sim.toml");
     std::fs::write(&profile, text).unwrap();
