@@ -74,6 +74,9 @@ def add_loop_args(ap: argparse.ArgumentParser, steps: int, lr: float, clip: floa
     ap.add_argument("--keep-best", action=argparse.BooleanOptionalAction, default=False,
                     help="export the weights of the 100-step window with the lowest mean training loss")
     ap.add_argument("--diag", type=Path, help="write collapse diagnostics (JSON lines) to this file")
+    ap.add_argument("--flush-denormal", action=argparse.BooleanOptionalAction, default=True,
+                    help="flush denormal floats to zero (on CPUs where they take the slow path, fp32 "
+                         "training ran 3x slower with them)")
     ap.add_argument("--diag-every", type=int, default=10, help="steps between diagnostics lines")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)

@@ -69,11 +69,20 @@ def score_map(h: int, w: int, order: str = "raster") -> torch.Tensor:
 class Localizer(nn.Module):
     """Spatial softmax over g with an appended prior, written as the paper describes it:
     append the prior channels to g, 1x1 bottleneck convolution, softmax over space,
-    expected coordinates. `prior` is one of none, one-hot, coord, score."""
+    expected coordinates. `prior` is one of none, one-hot, coord, score.
 
-    def __init__(self, channels: int, h: int, w: int, prior: str, order: str = "raster"):
+    `prior_scale` multiplies the appended one-hot or coordinate maps during training, and is
+    folded into their weights on export (`kernel_parameters`, localize.onnx), so the graph and
+    the kernel are the paper's whatever it is. Why: Adam moves a weight by about its learning
+    rate per step whatever the gradient's size, and the raster order asks the coordinate map's
+    row weight for about -120 (the score map's weight): at lr 0.05 from 0 that is 2400 steps,
+    more than a Table I run has. A scale of 10 gets there in a tenth of them."""
+
+    def __init__(self, channels: int, h: int, w: int, prior: str, order: str = "raster",
+                 prior_scale: float = 1.0):
         super().__init__()
         self.prior, self.order, self.h, self.w = prior, order, h, w
+        self.prior_scale = prior_scale
         extra = {"none": 0, "one-hot": h * w, "coord": 2, "score": 0}[prior]
         if prior == "none":
             # Plain spatial softmax: no learnable parameters (one channel, weight 1).
@@ -83,10 +92,10 @@ class Localizer(nn.Module):
             self.conv = nn.Conv2d(channels + extra, 1, 1)
         if prior == "one-hot":
             eye = torch.eye(h * w).reshape(h * w, h, w)
-            self.register_buffer("prior_maps", eye)
+            self.register_buffer("prior_maps", eye * prior_scale)
         elif prior == "coord":
             ys, xs = torch.meshgrid(cell_centres(h), cell_centres(w), indexing="ij")
-            self.register_buffer("prior_maps", torch.stack([xs, ys]))
+            self.register_buffer("prior_maps", torch.stack([xs, ys]) * prior_scale)
         if prior == "score":
             # The score map's weight is learnt but the map itself is frozen (paper III-F);
             # starting negative means "prefer early cells" from the first step.
@@ -121,10 +130,11 @@ class Localizer(nn.Module):
         w = self.conv.weight.detach().flatten()
         c = w.numel() - (self.h * self.w if self.prior == "one-hot" else 2 if self.prior == "coord" else 0)
         out = {"weights": w[:c].tolist(), "bias": float(self.conv.bias.detach())}
+        # The maps were scaled by prior_scale: their weights in the exported form are scaled back.
         if self.prior == "one-hot":
-            out["table"] = w[c:].tolist()
+            out["table"] = (w[c:] * self.prior_scale).tolist()
         elif self.prior == "coord":
-            out["a"], out["b"] = float(w[c]), float(w[c + 1])
+            out["a"], out["b"] = float(w[c] * self.prior_scale), float(w[c + 1] * self.prior_scale)
         elif self.prior == "score":
             out["score_weight"] = float(self.score_weight.detach())
         return out

@@ -92,13 +92,44 @@ def shift_by_cells(x, tgt, cells: int, cell_px: int, gen, prob: float = 1.0):
     inside = ((moved_t > cell_px / torch.tensor([w, h])) & (moved_t < 1 - cell_px / torch.tensor([w, h]))).all(1)
     k[~inside] = 0
     moved = (k != 0).any(1)
+    return translate(x, k), torch.where(moved[:, None], moved_t, tgt), moved
+
+
+def translate(x: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+    """Each image x[i] moved by k[i] = (dx, dy) pixels, the uncovered border filled with its
+    top-left corner's colour (the table's)."""
+    _, _, h, w = x.shape
     out = x.clone()
-    for i in torch.nonzero(moved).flatten().tolist():
+    for i in torch.nonzero((k != 0).any(1)).flatten().tolist():
         dx, dy = int(k[i, 0]), int(k[i, 1])
         out[i] = x[i, :, :1, :1]
         out[i, :, max(dy, 0):h + min(dy, 0), max(dx, 0):w + min(dx, 0)] = \
             x[i, :, max(-dy, 0):h + min(-dy, 0), max(-dx, 0):w + min(-dx, 0)]
-    return out, torch.where(moved[:, None], moved_t, tgt), moved
+    return out
+
+
+def shift_table(x, c, tgt, cells: int, cell_px: int, view: dict, gen, prob: float):
+    """The image-side twin of `shift_scene`, for the end-to-end stage: each frame, with
+    probability `prob`, is seen with the whole table (objects, and the arm with it) moved by a
+    random whole number of feature cells, up to `cells` each way: the image translated, the
+    tip's x, y (cm) moved by the same distance through the camera's calibration (meta.json's
+    view_mm), and the demonstrated action kept, since every decision the expert makes before
+    the grasp is relative to the target (gripper closed: rows only, the drop line is the
+    table's edge). Whole cells keep the raster order; up to 2 cells (31 mm) no object leaves
+    the view (objects lie 55 mm or more inside it). No target position is used: the moved
+    frames train the actions, and with them the localization, from many more target
+    positions than the demonstrations have. `tgt` moves along for the progress log only."""
+    n, _, h, w = x.shape
+    k = torch.randint(-cells, cells + 1, (n, 2), generator=gen) * cell_px  # (du, dv) pixels
+    k[torch.rand(n, generator=gen) >= prob] = 0
+    k[c[:, 3] >= 0.5, 0] = 0
+    # u runs along the world's y, v along its x (camera.rs, TaskView).
+    mm_per_px = torch.tensor([(view["y_right"] - view["y_left"]) / w, (view["x_near"] - view["x_far"]) / h])
+    d_mm = k.float() * mm_per_px
+    c2 = c.clone()
+    c2[:, 0] += d_mm[:, 1] / 10.0
+    c2[:, 1] += d_mm[:, 0] / 10.0
+    return translate(x, k), c2, tgt + k.float() / torch.tensor([w, h], dtype=torch.float32)
 
 
 def one_hot_prev(cls: torch.Tensor) -> torch.Tensor:
@@ -180,6 +211,11 @@ def parser() -> argparse.ArgumentParser:
                     help="augment: translate images by up to this many feature cells (f loss only; 0: off)")
     ap.add_argument("--shift-prob", type=float, default=1.0,
                     help="fraction of a batch --shift-cells draws a shift for (the rest trains the actions too)")
+    ap.add_argument("--table-shift-cells", type=int, default=0,
+                    help="augment: see frames with the whole table moved by up to this many feature cells, "
+                         "the tip's state moved with it and the action kept (no target position used; 0: off)")
+    ap.add_argument("--table-shift-prob", type=float, default=0.5,
+                    help="fraction of a batch --table-shift-cells moves")
     ap.add_argument("--policy-steps", type=int, default=0,
                     help="full-batch steps fitting the policy alone on the frozen network's f (0: off)")
     ap.add_argument("--lr-policy", type=float, default=3e-3, help="Adam lr of the --policy-steps stage")
@@ -217,6 +253,7 @@ def main(argv=None) -> int:
     loop.init_distributed(a)
     torch.manual_seed(a.seed)
     torch.set_num_threads(a.threads)
+    torch.set_flush_denormal(a.flush_denormal)
     x, c, cls, tgt, raw, states, meta, n_eps = load(a.data)
     h, w = x.shape[2], x.shape[3]
     trunk, loc, reg = build(a, h, w)
@@ -238,15 +275,17 @@ def main(argv=None) -> int:
 
     def batch(step: int) -> Batch:
         idx = torch.randint(0, len(x), (min(a.batch, len(x)),), generator=gen)
-        xb, tb, moved = x[idx], tgt[idx], torch.zeros(len(idx), dtype=torch.bool)
+        xb, tb, cb, moved = x[idx], tgt[idx], c[idx], torch.zeros(len(idx), dtype=torch.bool)
+        # A feature cell is 4 pixels: the Fig. 2 trunk pools twice.
         if a.shift_cells > 0:
-            # A feature cell is 4 pixels: the Fig. 2 trunk pools twice.
             xb, tb, moved = shift_by_cells(xb, tb, a.shift_cells, 4, gen, a.shift_prob)
+        if a.table_shift_cells > 0:
+            xb, cb, tb = shift_table(xb, cb, tb, a.table_shift_cells, 4, meta["view_mm"], gen, a.table_shift_prob)
         # The whole batch is drawn (and shifted) on every rank, then each trains on its share.
         kept_total = int((~moved).sum())  # of the whole batch: each rank's share is divided by it
         mine = loop.shard(a, torch.arange(len(idx)))
-        idx, xb, tb, moved = idx[mine], xb[mine], tb[mine], moved[mine]
-        xb, tb, moved, cb, pb, kb = (v.to(a.device) for v in (xb, tb, moved, c[idx], prev[idx], cls[idx]))
+        idx, xb, tb, cb, moved = idx[mine], xb[mine], tb[mine], cb[mine], moved[mine]
+        xb, tb, moved, cb, pb, kb = (v.to(a.device) for v in (xb, tb, moved, cb, prev[idx], cls[idx]))
         with torch.autocast(a.device.split(":")[0], dtype=torch.bfloat16, enabled=a.bf16):
             u, g = trunk.features(xb, a.tanh_fp32)
         # The localizer in f32: score differences of neighbouring cells (1/(H*W)) vanish in bf16.
@@ -317,7 +356,7 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
         source={"command": recipe.command("mial_train.train_imitation", argv or sys.argv[1:]),
                 "recipe": recipe.relative(a.recipe) or "", "data_seed": meta["first_seed"], "task": meta["task"],
                 "episodes": n_eps, "frames": len(x), "method": a.method, "steps": a.steps, "aux_f": a.aux_f,
-                "shift_cells": a.shift_cells, "kept_step": kept_step, "trained": True,
+                "shift_cells": a.shift_cells, "table_shift_cells": a.table_shift_cells, "kept_step": kept_step, "trained": True,
                 "seconds": round(time.time() - t0), "train_head_accuracy": fit, "policy_steps": a.policy_steps,
                 "policy_shift_mm": a.policy_shift,
                 **({f"val_{k}": v for k, v in val.items()} if val else {}), "torch": torch.__version__})

@@ -33,7 +33,7 @@ SHARPNESS = 10.0
 
 class Net(nn.Module):
     def __init__(self, method: str, size: int, sharpness: float = SHARPNESS, score_init: float = 0.0,
-                 dropout: float = 0.1):
+                 dropout: float = 0.1, prior_scale: float = 1.0):
         super().__init__()
         self.trunk = Trunk(1, dropout)
         hg = size // 4
@@ -42,7 +42,7 @@ class Net(nn.Module):
             self.reg = Regression(method, 1, hg, hg)
         else:
             self.reg = None
-            self.loc = Localizer(1, hg, hg, PRIORS[method])
+            self.loc = Localizer(1, hg, hg, PRIORS[method], prior_scale=prior_scale)
             with torch.no_grad():
                 if self.loc.conv is None:
                     self.loc.weight.fill_(sharpness)
@@ -97,6 +97,9 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--score-init", type=float, default=0.0,
                     help="initial score-map weight (learnt unless --score-weight freezes it)")
     ap.add_argument("--dropout", type=float, default=0.1, help="dropout before the trunk's last 1x1 conv")
+    ap.add_argument("--prior-scale", type=float, default=1.0,
+                    help="scale the one-hot / coordinate maps in training (folded into their weights on "
+                         "export): their weights then move prior-scale times faster under Adam")
     ap.add_argument("--fixed-batch", action=argparse.BooleanOptionalAction, default=False,
                     help="train every step on the same first --batch scenes (no sampling; ablation of batch composition)")
     add_live_range_args(ap)
@@ -112,10 +115,11 @@ def main(argv=None) -> int:
     loop.init_distributed(a)
     torch.manual_seed(a.seed)
     torch.set_num_threads(a.threads)
+    torch.set_flush_denormal(a.flush_denormal)
     x, y, raw, meta = load(a.data, a.n_train)
     size = meta["size"]
     val = load(a.val, 512) if a.val else None
-    net = Net(a.method, size, a.sharpness, a.score_init, a.dropout).to(a.device)
+    net = Net(a.method, size, a.sharpness, a.score_init, a.dropout, a.prior_scale).to(a.device)
     if a.score_weight is not None and a.method == "score":
         with torch.no_grad():
             net.loc.score_weight.fill_(a.score_weight)
