@@ -20,6 +20,7 @@ import torch
 from torch import nn
 
 from . import loop, recipe
+from .augment import shift_by_cells
 from .bundle import write_bundle
 from .loop import Batch, add_live_range_args, add_loop_args, live_range_penalty
 from .model import Localizer, Regression, Trunk, Vision
@@ -100,6 +101,11 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--prior-scale", type=float, default=1.0,
                     help="scale the one-hot / coordinate maps in training (folded into their weights on "
                          "export): their weights then move prior-scale times faster under Adam")
+    ap.add_argument("--shift-cells", type=int, default=0,
+                    help="augment (beyond the paper): translate a scene by up to this many whole feature "
+                         "cells each way, its label with it (0: off). Exact: every other apple is later in "
+                         "raster order than the labelled one, which is kept whole in view")
+    ap.add_argument("--shift-prob", type=float, default=0.5, help="fraction of a batch --shift-cells moves")
     ap.add_argument("--fixed-batch", action=argparse.BooleanOptionalAction, default=False,
                     help="train every step on the same first --batch scenes (no sampling; ablation of batch composition)")
     add_live_range_args(ap)
@@ -135,8 +141,13 @@ def main(argv=None) -> int:
     def batch(step: int) -> Batch:
         n = min(a.batch, len(x))
         idx = torch.arange(n) if a.fixed_batch else torch.randint(0, len(x), (n,), generator=gen)
-        idx = loop.shard(a, idx)
-        xb, yb = x[idx].to(a.device), y[idx].to(a.device)
+        xb, yb = x[idx], y[idx]
+        if a.shift_cells > 0:
+            xb, yb, _ = shift_by_cells(xb, yb, a.shift_cells, size // meta["grid"], gen, a.shift_prob,
+                                       margin_px=meta["sprite"] // 2)
+        # The whole batch is drawn (and shifted) on every rank, then each trains on its share.
+        mine = loop.shard(a, torch.arange(n))
+        xb, yb = xb[mine].to(a.device), yb[mine].to(a.device)
         with torch.autocast(a.device.split(":")[0], dtype=torch.bfloat16, enabled=a.bf16):
             u, g = net.trunk.features(xb, a.tanh_fp32)
         # The head in f32 unless --bf16-head: score differences of neighbouring cells
@@ -175,7 +186,7 @@ def main(argv=None) -> int:
         regression=a.method if a.method in ("fc", "conv") else None,
         source={"command": recipe.command("mial_train.train_localization", argv or sys.argv[1:]),
                 "recipe": recipe.relative(a.recipe) or "", "data_seed": meta["seed"], "n_train": a.n_train,
-                "method": a.method, "steps": a.steps, "cosine": a.cosine, "bf16": a.bf16,
+                "method": a.method, "steps": a.steps, "shift_cells": a.shift_cells, "cosine": a.cosine, "bf16": a.bf16,
                 "sprite": meta["sprite"], "trained": True, "seconds": round(time.time() - t0),
                 "torch": torch.__version__, **extra})
     print(f"wrote {a.out} in {time.time() - t0:.0f}s")

@@ -1,0 +1,80 @@
+"""Augmentations that keep the labels exact: whole-cell translations of the image (the raster
+order of every object that stays in view is unchanged, the label moves with it), and the
+table moved under a calibrated camera (the tip's state moved with the image, the expert's
+relative action kept)."""
+from __future__ import annotations
+
+import torch
+
+
+def shift_by_cells(x, tgt, cells: int, cell_px: int, gen, prob: float = 1.0, margin_px: int | None = None):
+    """Translate each image of x, with probability `prob`, by a random whole number of
+    feature-map cells (up to `cells` each way, zero included), filling with its corner colour,
+    and move its target with it. Whole cells keep every object's cell, hence the preference
+    order and the label, exactly; an image whose target would come within `margin_px`
+    (default: one cell) of the border stays unshifted. Returns the images, the targets and
+    which samples moved (the imitation trainer's action loss skips those: the arm did not move)."""
+    n, _, h, w = x.shape
+    k = torch.randint(-cells, cells + 1, (n, 2), generator=gen) * cell_px  # (dx, dy) pixels
+    if prob < 1.0:  # (no draw at 1: runs made before --shift-prob replay exactly)
+        k[torch.rand(n, generator=gen) >= prob] = 0
+    moved_t = tgt + k.float() / torch.tensor([w, h], dtype=torch.float32)
+    edge = (cell_px if margin_px is None else margin_px) / torch.tensor([w, h])
+    inside = ((moved_t > edge) & (moved_t < 1 - edge)).all(1)
+    k[~inside] = 0
+    moved = (k != 0).any(1)
+    return translate(x, k), torch.where(moved[:, None], moved_t, tgt), moved
+
+
+def translate(x: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+    """Each image x[i] moved by k[i] = (dx, dy) pixels, the uncovered border filled with its
+    top-left corner's colour (the table's)."""
+    _, _, h, w = x.shape
+    out = x.clone()
+    for i in torch.nonzero((k != 0).any(1)).flatten().tolist():
+        dx, dy = int(k[i, 0]), int(k[i, 1])
+        out[i] = x[i, :, :1, :1]
+        out[i, :, max(dy, 0):h + min(dy, 0), max(dx, 0):w + min(dx, 0)] = \
+            x[i, :, max(-dy, 0):h + min(-dy, 0), max(-dx, 0):w + min(-dx, 0)]
+    return out
+
+
+def shift_table(x, c, tgt, cells: int, cell_px: int, view: dict, gen, prob: float):
+    """The image-side twin of `shift_scene`, for the end-to-end stage: each frame, with
+    probability `prob`, is seen with the whole table (objects, and the arm with it) moved by a
+    random whole number of feature cells, up to `cells` each way: the image translated, the
+    tip's x, y (cm) moved by the same distance through the camera's calibration (meta.json's
+    view_mm), and the demonstrated action kept, since every decision the expert makes before
+    the grasp is relative to the target (gripper closed: rows only, the drop line is the
+    table's edge). Whole cells keep the raster order; up to 2 cells (31 mm) no object leaves
+    the view (objects lie 55 mm or more inside it). No target position is used: the moved
+    frames train the actions, and with them the localization, from many more target
+    positions than the demonstrations have. `tgt` moves along for the progress log only."""
+    n, _, h, w = x.shape
+    k = torch.randint(-cells, cells + 1, (n, 2), generator=gen) * cell_px  # (du, dv) pixels
+    k[torch.rand(n, generator=gen) >= prob] = 0
+    k[c[:, 3] >= 0.5, 0] = 0
+    # u runs along the world's y, v along its x (camera.rs, TaskView).
+    mm_per_px = torch.tensor([(view["y_right"] - view["y_left"]) / w, (view["x_near"] - view["x_far"]) / h])
+    d_mm = k.float() * mm_per_px
+    c2 = c.clone()
+    c2[:, 0] += d_mm[:, 1] / 10.0
+    c2[:, 1] += d_mm[:, 0] / 10.0
+    return translate(x, k), c2, tgt + k.float() / torch.tensor([w, h], dtype=torch.float32)
+
+
+def shift_scene(fs, c, view: dict, shift_mm: float, gen):
+    """The same demonstration with the whole table moved by a random (dx, dy) up to `shift_mm`:
+    f moves through the camera's calibration (meta.json's view_mm), the tip's x, y (cm) move
+    with it, and the expert's action stays right, since every decision it makes before the
+    grasp is relative to the target. A held object's drop line is not (it is the table's
+    edge), so frames with the gripper closed move in x only."""
+    n = len(fs)
+    d = (torch.rand(n, 2, generator=gen) * 2 - 1) * shift_mm
+    d[:, 1] *= (c[:, 3] < 0.5).float()
+    du = d[:, 1] / (view["y_right"] - view["y_left"])
+    dv = d[:, 0] / (view["x_near"] - view["x_far"])
+    f2 = fs + torch.stack([du, dv], dim=1)
+    c2 = c.clone()
+    c2[:, :2] += d / 10.0
+    return f2, c2
