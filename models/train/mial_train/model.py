@@ -113,9 +113,15 @@ class Localizer(nn.Module):
         maps = self.prior_maps[None].expand(n, -1, -1, -1)
         return self.conv(torch.cat([g, maps], dim=1))
 
+    # Training may soften the softmax (a factor on its logits below 1, train_imitation's
+    # --anneal-steps); it is 1 whenever the layer is exported or evaluated.
+    temperature = 1.0
+
     def forward(self, g: torch.Tensor, return_map: bool = False):
         n = g.shape[0]
         z = self.logits(g).reshape(n, self.h * self.w)
+        if self.temperature != 1.0:
+            z = z * self.temperature
         p = torch.softmax(z, dim=1).reshape(n, self.h, self.w)
         fx = (p.sum(dim=1) * self.xs).sum(dim=1)
         fy = (p.sum(dim=2) * self.ys).sum(dim=1)

@@ -144,6 +144,12 @@ def parser() -> argparse.ArgumentParser:
                          "the tip's state moved with it and the action kept (no target position used; 0: off)")
     ap.add_argument("--table-shift-prob", type=float, default=0.5,
                     help="fraction of a batch --table-shift-cells moves")
+    ap.add_argument("--anneal-steps", type=int, default=0,
+                    help="soften the score-map softmax at the start (its logits times --anneal-from, rising "
+                         "linearly to 1 over this many steps; 0: off). With the ordering frozen at full "
+                         "strength the softmax's mass sits on the first cells and no gradient reaches the "
+                         "target's cells until g already marks it")
+    ap.add_argument("--anneal-from", type=float, default=0.05, help="the softmax's logit factor at step 1")
     ap.add_argument("--policy-steps", type=int, default=0,
                     help="full-batch steps fitting the policy alone on the frozen network's f (0: off)")
     ap.add_argument("--lr-policy", type=float, default=3e-3, help="Adam lr of the --policy-steps stage")
@@ -202,6 +208,8 @@ def main(argv=None) -> int:
     last = {}
 
     def batch(step: int) -> Batch:
+        if loc is not None and a.anneal_steps > 0:
+            loc.temperature = min(1.0, a.anneal_from + (1.0 - a.anneal_from) * (step - 1) / a.anneal_steps)
         idx = torch.randint(0, len(x), (min(a.batch, len(x)),), generator=gen)
         xb, tb, cb, moved = x[idx], tgt[idx], c[idx], torch.zeros(len(idx), dtype=torch.bool)
         # A feature cell is 4 pixels: the Fig. 2 trunk pools twice.
@@ -248,6 +256,8 @@ def main(argv=None) -> int:
                     trunk=trunk, tag=tag, every=progress)
     if a.rank != 0:
         return 0  # every rank holds the same weights; rank 0 fits the policy stage and exports
+    if loc is not None:
+        loc.temperature = 1.0  # (the anneal ends at 1; a run shorter than it exports the paper's layer)
     trunk, policy = trunk.cpu(), policy.cpu()
     loc, reg = (m.cpu() if m is not None else None for m in (loc, reg))
     vision = Vision(trunk, reg).eval()
@@ -284,7 +294,8 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
         source={"command": recipe.command("mial_train.train_imitation", argv or sys.argv[1:]),
                 "recipe": recipe.relative(a.recipe) or "", "data_seed": meta["first_seed"], "task": meta["task"],
                 "episodes": n_eps, "frames": len(x), "method": a.method, "steps": a.steps, "aux_f": a.aux_f,
-                "shift_cells": a.shift_cells, "table_shift_cells": a.table_shift_cells, "kept_step": kept_step, "trained": True,
+                "shift_cells": a.shift_cells, "table_shift_cells": a.table_shift_cells,
+                "anneal_steps": a.anneal_steps, "kept_step": kept_step, "trained": True,
                 "seconds": round(time.time() - t0), "train_head_accuracy": fit, "policy_steps": a.policy_steps,
                 "policy_shift_mm": a.policy_shift,
                 **({f"val_{k}": v for k, v in val.items()} if val else {}), "torch": torch.__version__})
