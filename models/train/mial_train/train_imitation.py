@@ -32,7 +32,7 @@ import torch.nn.functional as F
 from . import loop, recipe
 from .augment import shift_by_cells, shift_scene, shift_table
 from .bundle import write_bundle
-from .loop import Batch, add_live_range_args, add_loop_args, live_range_penalty
+from .loop import Batch, add_live_range_args, add_loop_args, entropy_floor_penalty, live_range_penalty
 from .model import HEAD_SIZES, Localizer, Policy, Regression, Trunk, Vision
 
 MEAN, STD = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
@@ -234,9 +234,10 @@ def main(argv=None) -> int:
         if a.aux_f > 0:
             loss = loss + a.aux_f * ((f.float() - tb) ** 2).sum(dim=1).mean()
         loss = loss + live_range_penalty(u, a.live_margin, a.live_weight)
+        z = loc.logits(g.float()).flatten(1) * loc.temperature if loc is not None else None
+        loss = loss + entropy_floor_penalty(z, a.entropy_floor, a.entropy_weight)
         f_err = float(((f.detach().float() - tb) ** 2).sum(dim=1).sqrt().mean())
         last.update(g=g.detach(), f_err=f_err)
-        z = loc.logits(g.float()).flatten(1) if loc is not None else None
         return Batch(loss, g=g, logits=z, pre=u, log={"f_err": f_err})
 
     def progress(step: int) -> str:
