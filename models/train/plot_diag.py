@@ -1,9 +1,12 @@
 """Plot the collapse diagnostics of training runs (`--diag FILE.jsonl`) side by side.
 
-    python models/train/plot_diag.py OUT.png RUN.jsonl[=LABEL] ...
+    python models/train/plot_diag.py [--softmax] OUT.png RUN.jsonl[=LABEL] ...
 
 One column per run: the loss, the fraction of g cells saturated at -1 and at +1 and with an
 exactly zero tanh gradient, the mean pre-tanh activation, and the total gradient norm.
+--softmax plots the spatial softmax's side instead (imitation runs): the loss, the softmax's
+normalised entropy, the batch's |f - target| (logged, never trained on with --aux-f 0) and
+the gradient norm of the trunk's last 1x1 convolution.
 """
 from __future__ import annotations
 
@@ -18,10 +21,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 
 def main() -> int:
-    if len(sys.argv) < 3:
+    args = sys.argv[1:]
+    softmax = bool(args) and args[0] == "--softmax"
+    args = args[1:] if softmax else args
+    if len(args) < 2:
         print(__doc__)
         return 2
-    out, runs = Path(sys.argv[1]), sys.argv[2:]
+    out, runs = Path(args[0]), args[1:]
     fig, axes = plt.subplots(4, len(runs), figsize=(3.2 * len(runs), 9), sharex=True, squeeze=False)
     for col, spec in enumerate(runs):
         path, _, label = spec.partition("=")
@@ -30,6 +36,13 @@ def main() -> int:
         ax = axes[:, col]
         ax[0].set_title(label or Path(path).stem, fontsize=9)
         ax[0].semilogy(step, [r["loss"] for r in rows])
+        if softmax:
+            ax[1].plot(step, [r.get("entropy", 0) for r in rows])
+            ax[1].set_ylim(-0.02, 0.5)
+            ax[2].plot(step, [r.get("f_err", 0) for r in rows])
+            ax[3].semilogy(step, [max(r.get("grad_17", 0), 1e-20) for r in rows])
+            ax[3].set_xlabel("step")
+            continue
         ax[1].plot(step, [r.get("g_sat_neg", 0) for r in rows], label="g < -0.99")
         ax[1].plot(step, [r.get("g_sat_pos", 0) for r in rows], label="g > 0.99")
         ax[1].plot(step, [r.get("g_dead", 0) for r in rows], ":", label="tanh grad = 0")
@@ -38,6 +51,14 @@ def main() -> int:
         ax[2].axhspan(-3, 3, color="0.9")
         ax[3].semilogy(step, [max(r["grad_total"], 1e-20) for r in rows])
         ax[3].set_xlabel("step")
+    if softmax:
+        for row, name in enumerate(["action loss", "softmax entropy (normalised)", "|f - target| (batch)",
+                                    "gradient of the last 1x1 conv"]):
+            axes[row, 0].set_ylabel(name)
+        fig.tight_layout()
+        fig.savefig(out, dpi=80)
+        print(f"wrote {out}")
+        return 0
     axes[0, 0].set_ylabel("position loss")
     axes[1, 0].set_ylabel("fraction of g cells")
     axes[1, 0].legend(fontsize=7)

@@ -49,9 +49,10 @@ def main() -> int:
     common = ["--steps", "8", "--batch", "8", "--threads", "1", "--seed", "5", "--no-keep-best", "--no-bf16"]
     jobs = [
         ("mial_train.train_localization", ["--method", "score", "--n-train", "64", "--data", str(data),
-                                           "--dropout", "0", "--live-weight", "1"]),
+                                           "--dropout", "0", "--live-weight", "1", "--shift-cells", "2"]),
         ("mial_train.train_imitation", ["--method", "score", "--data", str(rec), "--shift-cells", "2",
-                                        "--shift-prob", "0.5", "--aux-f", "1", "--dropout", "0"]),
+                                        "--shift-prob", "0.5", "--aux-f", "1", "--dropout", "0",
+                                        "--table-shift-cells", "2", "--entropy-floor", "0.1"]),
     ]
     with tempfile.TemporaryDirectory() as d:
         for module, args in jobs:
