@@ -146,9 +146,9 @@ def parser() -> argparse.ArgumentParser:
                     help="fraction of a batch --table-shift-cells moves")
     ap.add_argument("--anneal-steps", type=int, default=0,
                     help="soften the score-map softmax at the start (its logits times --anneal-from, rising "
-                         "linearly to 1 over this many steps; 0: off). With the ordering frozen at full "
-                         "strength the softmax's mass sits on the first cells and no gradient reaches the "
-                         "target's cells until g already marks it")
+                         "linearly to 1 over this many steps; 0: off). Measured on reach from actions "
+                         "alone: it does not keep the softmax from saturating, --entropy-floor does "
+                         "(docs/experiments/collapse.md)")
     ap.add_argument("--anneal-from", type=float, default=0.05, help="the softmax's logit factor at step 1")
     ap.add_argument("--policy-steps", type=int, default=0,
                     help="full-batch steps fitting the policy alone on the frozen network's f (0: off)")
