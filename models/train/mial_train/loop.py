@@ -93,10 +93,6 @@ def add_live_range_args(ap: argparse.ArgumentParser) -> None:
                     help="|pre-tanh| beyond which --live-weight penalises (tanh(3) = 0.995)")
     ap.add_argument("--live-weight", type=float, default=0.0,
                     help="weight of mean(relu(|u| - margin)^2) on the trunk's pre-tanh u (0: off)")
-    ap.add_argument("--entropy-floor", type=float, default=0.0,
-                    help="normalised softmax entropy below which --entropy-weight penalises (0: off)")
-    ap.add_argument("--entropy-weight", type=float, default=1.0,
-                    help="weight of mean(relu(floor - H)) on each sample's normalised softmax entropy H")
 
 
 def live_range_penalty(u: torch.Tensor, margin: float, weight: float) -> torch.Tensor:
@@ -112,8 +108,8 @@ def live_range_penalty(u: torch.Tensor, margin: float, weight: float) -> torch.T
 def entropy_floor_penalty(z: torch.Tensor, floor: float, weight: float) -> torch.Tensor:
     """Keeps the spatial softmax alive: a softmax whose mass sits on one cell has a zero
     gradient with respect to every logit, so nothing reaches the trunk and g freezes wherever
-    it is (measured: the trunk's gradient fell from 1e-3 to exactly 0 within 200 steps of an
-    action-only run). `z` [N, cells] are the logits as the softmax sees them; H is normalised
+    it is (measured: the gradient of the trunk's last convolution fell from 4.8e-2 to exactly 0
+    by step 240 of an action-only reach run, docs/experiments/collapse.md). `z` [N, cells] are the logits as the softmax sees them; H is normalised
     by log(cells), so a good peak over a 3x3 patch of a 24x24 map has H = 0.35."""
     if floor <= 0 or z is None:
         return torch.zeros(())

@@ -144,6 +144,10 @@ def parser() -> argparse.ArgumentParser:
                          "the tip's state moved with it and the action kept (no target position used; 0: off)")
     ap.add_argument("--table-shift-prob", type=float, default=0.5,
                     help="fraction of a batch --table-shift-cells moves")
+    ap.add_argument("--entropy-floor", type=float, default=0.0,
+                    help="normalised softmax entropy below which --entropy-weight penalises (0: off)")
+    ap.add_argument("--entropy-weight", type=float, default=1.0,
+                    help="weight of mean(relu(floor - H)) on each sample's normalised softmax entropy H")
     ap.add_argument("--anneal-steps", type=int, default=0,
                     help="soften the score-map softmax at the start (its logits times --anneal-from, rising "
                          "linearly to 1 over this many steps; 0: off). Measured on reach from actions "
