@@ -56,7 +56,7 @@ def main() -> None:
             accs.append(100 * r["accuracy"])
         sd = statistics.stdev(accs) if len(accs) > 1 else 0.0
         cell[(method, n)] = f"{statistics.mean(accs):.2f} ± {sd:.2f}"
-    print(f"| method | paper N=4096 | mial N=4096 | paper N=32 | mial N=32 | mial N=8 |")
+    print("| method | paper N=4096 | mial N=4096 | paper N=32 | mial N=32 | mial N=8 |")
     print("|---|---|---|---|---|---|")
     for method, name, p4096, p32 in METHODS:
         get = lambda n: cell.get((method, n), "not run")
