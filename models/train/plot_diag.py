@@ -38,7 +38,7 @@ def main() -> int:
         ax[0].semilogy(step, [r["loss"] for r in rows])
         if softmax:
             ax[1].plot(step, [r.get("entropy", 0) for r in rows])
-            ax[1].set_ylim(-0.02, 0.5)
+            ax[1].set_ylim(-0.02, 1.02)
             ax[2].plot(step, [r.get("f_err", 0) for r in rows])
             ax[3].semilogy(step, [max(r.get("grad_17", 0), 1e-20) for r in rows])
             ax[3].set_xlabel("step")

@@ -109,13 +109,15 @@ class Localizer(nn.Module):
         if self.conv is None:
             return F.conv2d(g, self.weight)
         if self.prior == "score":
-            return self.conv(g) + self.score_weight * self.prior_maps[None]
+            return self.conv(g) + self.score_factor * self.score_weight * self.prior_maps[None]
         maps = self.prior_maps[None].expand(n, -1, -1, -1)
         return self.conv(torch.cat([g, maps], dim=1))
 
     # Training may soften the softmax (a factor on its logits below 1, train_imitation's
-    # --anneal-steps); it is 1 whenever the layer is exported or evaluated.
+    # --anneal-steps) or bring the frozen score map in late (a factor on its weight,
+    # --score-warmup); both are 1 whenever the layer is exported or evaluated.
     temperature = 1.0
+    score_factor = 1.0
 
     def forward(self, g: torch.Tensor, return_map: bool = False):
         n = g.shape[0]

@@ -48,7 +48,11 @@ def load(path: Path, ap: argparse.ArgumentParser) -> dict:
             sys.exit(f"{path}: unknown key `{key}` (the trainer's options: "
                      + ", ".join(sorted(d.replace('_', '-') for d in actions if d not in ('help', 'recipe'))) + ")")
         act = actions[dest]
-        if act.type is not None and not isinstance(value, bool):
+        if isinstance(value, list):  # an option taking several values (nargs): a TOML array
+            if not isinstance(act.nargs, int) or len(value) != act.nargs:
+                sys.exit(f"{path}: `{key}` takes {act.nargs or 1} value(s), the recipe gives {len(value)}")
+            value = [act.type(v) for v in value] if act.type is not None else value
+        elif act.type is not None and not isinstance(value, bool):
             value = act.type(value)
         if act.choices is not None and value not in act.choices:
             sys.exit(f"{path}: `{key}` = {value!r} is not one of {list(act.choices)}")

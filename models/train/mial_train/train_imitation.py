@@ -154,6 +154,18 @@ def parser() -> argparse.ArgumentParser:
                          "alone: it does not keep the softmax from saturating, --entropy-floor does "
                          "(docs/experiments/collapse.md)")
     ap.add_argument("--anneal-from", type=float, default=0.05, help="the softmax's logit factor at step 1")
+    ap.add_argument("--score-warmup", type=int, nargs=2, metavar=("FROM", "TO"),
+                    help="bring the frozen score map in late: its weight is 0 before step FROM and rises "
+                         "linearly to --score-init at step TO, so the softmax starts broad and every cell "
+                         "gets a gradient while g learns what to mark (off by default)")
+    ap.add_argument("--policy-first", type=int, default=0, metavar="STEPS",
+                    help="hold the trunk for the first STEPS steps, training the policy alone on the "
+                         "untrained network's f, so that the trunk's first gradients carry what the "
+                         "image adds to the state rather than the policy's untrained bias (0: off)")
+    ap.add_argument("--lr-policy-e2e", type=float, metavar="LR",
+                    help="Adam lr of the policy in the end-to-end stage (default: --lr). Higher keeps the "
+                         "policy near its best fit on the current f, so the gradient reaching the image "
+                         "is what the image adds to the state")
     ap.add_argument("--policy-steps", type=int, default=0,
                     help="full-batch steps fitting the policy alone on the frozen network's f (0: off)")
     ap.add_argument("--lr-policy", type=float, default=3e-3, help="Adam lr of the --policy-steps stage")
@@ -200,8 +212,9 @@ def main(argv=None) -> int:
         if m is not None:
             m.to(a.device)
     prev = one_hot_prev(cls)
-    main_params = list(trunk.parameters()) + list(policy.parameters()) + (list(reg.parameters()) if reg else [])
-    groups = [{"params": main_params, "lr": a.lr}]
+    main_params = list(trunk.parameters()) + (list(reg.parameters()) if reg else [])
+    groups = [{"params": main_params, "lr": a.lr},
+              {"params": list(policy.parameters()), "lr": a.lr if a.lr_policy_e2e is None else a.lr_policy_e2e}]
     if loc is not None:
         groups.append({"params": [p for p in loc.parameters() if p.requires_grad], "lr": a.lr_loc})
     gen = torch.Generator().manual_seed(a.seed)
@@ -214,6 +227,9 @@ def main(argv=None) -> int:
     def batch(step: int) -> Batch:
         if loc is not None and a.anneal_steps > 0:
             loc.temperature = min(1.0, a.anneal_from + (1.0 - a.anneal_from) * (step - 1) / a.anneal_steps)
+        if loc is not None and a.score_warmup is not None:
+            lo, hi = a.score_warmup
+            loc.score_factor = min(1.0, max(0.0, (step - lo) / max(hi - lo, 1)))
         idx = torch.randint(0, len(x), (min(a.batch, len(x)),), generator=gen)
         xb, tb, cb, moved = x[idx], tgt[idx], c[idx], torch.zeros(len(idx), dtype=torch.bool)
         # A feature cell is 4 pixels: the Fig. 2 trunk pools twice.
@@ -226,7 +242,8 @@ def main(argv=None) -> int:
         mine = loop.shard(a, torch.arange(len(idx)))
         idx, xb, tb, cb, moved = idx[mine], xb[mine], tb[mine], cb[mine], moved[mine]
         xb, tb, moved, cb, pb, kb = (v.to(a.device) for v in (xb, tb, moved, cb, prev[idx], cls[idx]))
-        with torch.autocast(a.device.split(":")[0], dtype=torch.bfloat16, enabled=a.bf16):
+        with torch.autocast(a.device.split(":")[0], dtype=torch.bfloat16, enabled=a.bf16), \
+                torch.set_grad_enabled(step > a.policy_first):
             u, g = trunk.features(xb, a.tanh_fp32)
         # The localizer in f32: score differences of neighbouring cells (1/(H*W)) vanish in bf16.
         f = loc(g.float()) if loc is not None else reg(g.float())
@@ -241,7 +258,7 @@ def main(argv=None) -> int:
         z = loc.logits(g.float()).flatten(1) * loc.temperature if loc is not None else None
         loss = loss + entropy_floor_penalty(z, a.entropy_floor, a.entropy_weight)
         f_err = float(((f.detach().float() - tb) ** 2).sum(dim=1).sqrt().mean())
-        last.update(g=g.detach(), f_err=f_err)
+        last.update(g=g.detach(), f_err=f_err, f_mean=f.detach().float().mean(0).tolist())
         return Batch(loss, g=g, logits=z, pre=u, log={"f_err": f_err})
 
     def progress(step: int) -> str:
@@ -249,11 +266,17 @@ def main(argv=None) -> int:
         g = last["g"]
         if a.rank != 0:
             return ""
-        msg = f" g in [{float(g.min()):.2f}, {float(g.max()):.2f}] |f - target| {last['f_err']:.3f}"
-        if held_out is not None and (step % 500 == 0 or step == a.steps):
+        msg = f" g in [{float(g.min()):.2f}, {float(g.max()):.2f}] |f - target| {last['f_err']:.3f} f mean ({last['f_mean'][0]:.2f}, {last['f_mean'][1]:.2f})"
+        if held_out is not None and (step % 250 == 0 or step == a.steps):
+            # Measured on the layer as it will be exported (any anneal or warm-up at 1).
+            saved = (loc.temperature, loc.score_factor) if loc is not None else None
+            if loc is not None:
+                loc.temperature, loc.score_factor = 1.0, 1.0
             trunk.eval()
             err = (locate(Vision(trunk, reg), loc, held_out[0]) - held_out[3]).norm(dim=1).mean()
             trunk.train()
+            if loc is not None:
+                loc.temperature, loc.score_factor = saved
             msg += f" held-out |f - target| {float(err):.3f}"
         return msg
 
@@ -262,7 +285,8 @@ def main(argv=None) -> int:
     if a.rank != 0:
         return 0  # every rank holds the same weights; rank 0 fits the policy stage and exports
     if loc is not None:
-        loc.temperature = 1.0  # (the anneal ends at 1; a run shorter than it exports the paper's layer)
+        # (the anneal and the warm-up end at 1; a run shorter than them exports the paper's layer)
+        loc.temperature, loc.score_factor = 1.0, 1.0
     trunk, policy = trunk.cpu(), policy.cpu()
     loc, reg = (m.cpu() if m is not None else None for m in (loc, reg))
     vision = Vision(trunk, reg).eval()
@@ -300,7 +324,7 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                 "recipe": recipe.relative(a.recipe) or "", "data_seed": meta["first_seed"], "task": meta["task"],
                 "episodes": n_eps, "frames": len(x), "method": a.method, "steps": a.steps, "aux_f": a.aux_f,
                 "shift_cells": a.shift_cells, "table_shift_cells": a.table_shift_cells,
-                "anneal_steps": a.anneal_steps, "kept_step": kept_step, "trained": True,
+                "anneal_steps": a.anneal_steps, "score_warmup": a.score_warmup, "policy_first": a.policy_first, "lr_policy_e2e": a.lr_policy_e2e, "kept_step": kept_step, "trained": True,
                 "seconds": round(time.time() - t0), "train_head_accuracy": fit, "policy_steps": a.policy_steps,
                 "policy_shift_mm": a.policy_shift,
                 **({f"val_{k}": v for k, v in val.items()} if val else {}), "torch": torch.__version__})
