@@ -52,7 +52,9 @@ def main() -> int:
                                            "--dropout", "0", "--live-weight", "1", "--shift-cells", "2"]),
         ("mial_train.train_imitation", ["--method", "score", "--data", str(rec), "--shift-cells", "2",
                                         "--shift-prob", "0.5", "--aux-f", "1", "--dropout", "0",
-                                        "--table-shift-cells", "2", "--entropy-floor", "0.1"]),
+                                        "--table-shift-cells", "2", "--entropy-floor", "0.1", "--policy-first", "3",
+                                        "--lr-policy-e2e", "3e-3", "--score-warmup", "2", "6",
+                                        "--anneal-steps", "6"]),
     ]
     with tempfile.TemporaryDirectory() as d:
         for module, args in jobs:
