@@ -20,6 +20,7 @@ on held-out demonstrations (e.g. `mial record --seed 1000`), so over-fitting sho
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -180,6 +181,31 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
+def localizer_schedule(loc, a, step: int) -> None:
+    """The softmax's softening (--anneal-steps) and the score map's warm-up (--score-warmup)
+    at this step; both reach 1, the paper's layer, when they end."""
+    if loc is None:
+        return
+    if a.anneal_steps > 0:
+        loc.temperature = min(1.0, a.anneal_from + (1.0 - a.anneal_from) * (step - 1) / a.anneal_steps)
+    if a.score_warmup is not None:
+        lo, hi = a.score_warmup
+        loc.score_factor = min(1.0, max(0.0, (step - lo) / max(hi - lo, 1)))
+
+
+@contextlib.contextmanager
+def exported_layer(loc):
+    """The localizer as it will be exported (no softening, the whole score map) for the span."""
+    saved = (loc.temperature, loc.score_factor) if loc is not None else None
+    if loc is not None:
+        loc.temperature, loc.score_factor = 1.0, 1.0
+    try:
+        yield
+    finally:
+        if loc is not None:
+            loc.temperature, loc.score_factor = saved
+
+
 def build(a, h: int, w: int):
     trunk = Trunk(1, a.dropout)
     with torch.no_grad():
@@ -225,11 +251,7 @@ def main(argv=None) -> int:
     last = {}
 
     def batch(step: int) -> Batch:
-        if loc is not None and a.anneal_steps > 0:
-            loc.temperature = min(1.0, a.anneal_from + (1.0 - a.anneal_from) * (step - 1) / a.anneal_steps)
-        if loc is not None and a.score_warmup is not None:
-            lo, hi = a.score_warmup
-            loc.score_factor = min(1.0, max(0.0, (step - lo) / max(hi - lo, 1)))
+        localizer_schedule(loc, a, step)
         idx = torch.randint(0, len(x), (min(a.batch, len(x)),), generator=gen)
         xb, tb, cb, moved = x[idx], tgt[idx], c[idx], torch.zeros(len(idx), dtype=torch.bool)
         # A feature cell is 4 pixels: the Fig. 2 trunk pools twice.
@@ -268,15 +290,10 @@ def main(argv=None) -> int:
             return ""
         msg = f" g in [{float(g.min()):.2f}, {float(g.max()):.2f}] |f - target| {last['f_err']:.3f} f mean ({last['f_mean'][0]:.2f}, {last['f_mean'][1]:.2f})"
         if held_out is not None and (step % 250 == 0 or step == a.steps):
-            # Measured on the layer as it will be exported (any anneal or warm-up at 1).
-            saved = (loc.temperature, loc.score_factor) if loc is not None else None
-            if loc is not None:
-                loc.temperature, loc.score_factor = 1.0, 1.0
             trunk.eval()
-            err = (locate(Vision(trunk, reg), loc, held_out[0]) - held_out[3]).norm(dim=1).mean()
+            with exported_layer(loc):  # measured on the layer as it will be exported
+                err = (locate(Vision(trunk, reg), loc, held_out[0]) - held_out[3]).norm(dim=1).mean()
             trunk.train()
-            if loc is not None:
-                loc.temperature, loc.score_factor = saved
             msg += f" held-out |f - target| {float(err):.3f}"
         return msg
 
@@ -284,8 +301,7 @@ def main(argv=None) -> int:
                     trunk=trunk, tag=tag, every=progress)
     if a.rank != 0:
         return 0  # every rank holds the same weights; rank 0 fits the policy stage and exports
-    if loc is not None:
-        # (the anneal and the warm-up end at 1; a run shorter than them exports the paper's layer)
+    if loc is not None:  # (a run shorter than the anneal or the warm-up exports the paper's layer)
         loc.temperature, loc.score_factor = 1.0, 1.0
     trunk, policy = trunk.cpu(), policy.cpu()
     loc, reg = (m.cpu() if m is not None else None for m in (loc, reg))
