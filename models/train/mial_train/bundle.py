@@ -70,19 +70,21 @@ def _toml_value(v) -> str:
 def _toml(doc: dict) -> str:
     """Tiny TOML writer for the manifest (tables of scalars/arrays, arrays of tables)."""
     lines = []
-    doc = {k: v for k, v in doc.items() if v is not None}  # TOML has no null: an unset option is left out
+    # TOML has no null: an unset option (None) is left out, at the top and inside each table.
+    doc = {k: ({kk: vv for kk, vv in v.items() if vv is not None} if isinstance(v, dict) else v)
+           for k, v in doc.items() if v is not None}
     for k, v in doc.items():
         if not isinstance(v, (dict, list)) or (isinstance(v, list) and v and not isinstance(v[0], dict)):
             lines.append(f"{k} = {_toml_value(v)}")
     for k, v in doc.items():
         if isinstance(v, dict):
             lines.append(f"\n[{k}]")
-            for kk, vv in ((kk, vv) for kk, vv in v.items() if vv is not None):
+            for kk, vv in v.items():
                 if isinstance(vv, list) and vv and isinstance(vv[0], dict):
                     continue
                 key = json.dumps(kk) if not kk.replace("_", "").replace("-", "").isalnum() else kk
                 lines.append(f"{key} = {_toml_value(vv)}")
-            for kk, vv in ((kk, vv) for kk, vv in v.items() if vv is not None):
+            for kk, vv in v.items():
                 if isinstance(vv, list) and vv and isinstance(vv[0], dict):
                     for item in vv:
                         lines.append(f"\n[[{k}.{kk}]]")

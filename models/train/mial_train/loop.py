@@ -109,8 +109,8 @@ def entropy_floor_penalty(z: torch.Tensor, floor: float, weight: float) -> torch
     """Keeps the spatial softmax alive: a softmax whose mass sits on one cell has a zero
     gradient with respect to every logit, so nothing reaches the trunk and g freezes wherever
     it is (measured: the gradient of the trunk's last convolution fell from 4.8e-2 to exactly 0
-    by step 240 of an action-only reach run, docs/experiments/collapse.md). `z` [N, cells] are the logits as the softmax sees them; H is normalised
-    by log(cells), so a good peak over a 3x3 patch of a 24x24 map has H = 0.35."""
+    by step 240 of an action-only reach run, docs/experiments/collapse.md). `z` [N, cells] are
+    the logits as the softmax sees them; H is normalised by log(cells), so a good peak over a 3x3 patch of a 24x24 map has H = 0.35."""
     if floor <= 0 or z is None:
         return torch.zeros(())
     logp = torch.log_softmax(z.float(), dim=1)
