@@ -1,0 +1,86 @@
+"""Where a Table I bundle fails: each miss of a test set sorted by where the target and the
+predicted position lie (docs/experiments/table1.md, "Why one-hot and the coordinate map stop
+short").
+
+    python models/train/table1_failures.py models/loc-onehot-n4096 [--n 1024] [--seed 1000]
+
+Renders the test scenes with `mial synth localization --split test` (the same scenes `mial
+eval localization --seed S` scores), runs vision.onnx and localize.onnx with onnxruntime (an
+outside reference, not mial's kernel) and counts a match as the paper does: both axes within
+8 px of the first apple in raster order. Misses are split by the quadrant of the target and of
+the prediction; the training scenes never put an apple in the bottom-right quadrant, so a
+learnt per-cell table (one-hot) keeps its initial value there. For a one-hot bundle the table's
+value under the target and under the prediction is printed too.
+"""
+from __future__ import annotations
+
+import argparse
+import subprocess
+import tempfile
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+
+QUADRANTS = ["top-left", "top-right", "bottom-left", "bottom-right (never trained)"]
+
+
+def quadrant(xy: np.ndarray, size: int) -> np.ndarray:
+    """0 top-left, 1 top-right, 2 bottom-left, 3 bottom-right, of pixel positions [N, 2]."""
+    half = size / 2
+    return (xy[:, 0] >= half).astype(int) + 2 * (xy[:, 1] >= half).astype(int)
+
+
+def predict(bundle: Path, images: np.ndarray) -> np.ndarray:
+    """f in pixels for every image, through the bundle's two ONNX graphs."""
+    m = tomllib.loads((bundle / "manifest.toml").read_text())["input"]
+    vision = ort.InferenceSession(str(bundle / "vision.onnx"))
+    loc = ort.InferenceSession(str(bundle / "localize.onnx"))
+    x = (images.astype(np.float32) / 255.0 - np.array(m["mean"], np.float32)) / np.array(m["std"], np.float32)
+    x = x.transpose(0, 3, 1, 2)
+    out = np.empty((len(images), 2), np.float32)
+    for i in range(len(images)):
+        g = vision.run(None, {"x": x[i:i + 1]})[0]
+        out[i] = loc.run(None, {"g": g})[0][0]
+    return out * images.shape[1]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("bundle", type=Path)
+    ap.add_argument("--n", type=int, default=1024)
+    ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--mial", default="./target/release/mial")
+    a = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        subprocess.run([a.mial, "synth", "localization", "--split", "test", "--n", str(a.n),
+                        "--seed", str(a.seed), "--out", tmp], check=True, capture_output=True)
+        images, labels = np.load(f"{tmp}/images.npy"), np.load(f"{tmp}/labels.npy")
+    size = images.shape[1]
+    pred = predict(a.bundle, images)
+    miss = ~(np.abs(pred - labels) < 8).all(axis=1)
+    print(f"{a.bundle.name}: {a.n} scenes (seed {a.seed}), accuracy {100 * (1 - miss.mean()):.2f} %, "
+          f"{miss.sum()} misses")
+    qt, qp = quadrant(labels, size), quadrant(pred, size)
+    print("| target in | scenes | misses | misses predicting the bottom-right |")
+    print("|---|---|---|---|")
+    for q, name in enumerate(QUADRANTS):
+        sel = qt == q
+        print(f"| {name} | {sel.sum()} | {(miss & sel).sum()} | {(miss & sel & (qp == 3)).sum()} |")
+    loc = tomllib.loads((a.bundle / "manifest.toml").read_text())["localization"]
+    if "table" in loc:
+        h, w = loc["height"], loc["width"]
+        table = np.array(loc["table"]).reshape(h, w)
+        cell = lambda xy: table[np.clip((xy[:, 1] * h / size).astype(int), 0, h - 1),  # noqa: E731
+                                np.clip((xy[:, 0] * w / size).astype(int), 0, w - 1)]
+        t, p = cell(labels[miss]), cell(pred[miss])
+        print(f"one-hot table at the target / at the prediction over the misses: median {np.median(t):.1f} / "
+              f"{np.median(p):.1f}; the prediction's cell scores higher in {(p > t).sum()} of {miss.sum()}")
+        print(f"table over the bottom-right quadrant: {table[h // 2:, w // 2:].min():.2f} .. "
+              f"{table[h // 2:, w // 2:].max():.2f}; bottom-left: {table[h // 2:, :w // 2].min():.1f} .. "
+              f"{table[h // 2:, :w // 2].max():.1f}")
+
+
+if __name__ == "__main__":
+    main()
