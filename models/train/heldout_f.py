@@ -1,12 +1,15 @@
 """Where a bundle's f lands on recorded demonstrations, frame by frame: the Table II diagnosis.
 
-    python models/train/heldout_f.py models/il-reach-score DEMOS/reach-val
+    python models/train/heldout_f.py models/il-reach-score DEMOS/reach-val [--strip]
 
 Runs the bundle's own vision.onnx (and localize.onnx) with onnxruntime, outside mial, on every
 frame of a `mial record` directory and compares f with the target the simulator recorded
 (targets.npy). Prints the median and mean |f - target|, the fraction of frames beyond 0.05 and
 0.1 of the image (beyond 0.1: f is on another instance or between two), and, over the frames
-within 0.1, the constant offset (bias) and the spread (sd) that is left around it.
+within 0.1, the constant offset (bias) and the spread (sd) that is left around it. --strip
+adds one line per episode, a character per frame: `.` within 0.05 of the target, `o` within
+0.1, `X` beyond, and the frame where the expert starts to descend marked by `|` before it --
+where f is lost as the gripper covers its apple, the strip shows it.
 """
 import sys
 from pathlib import Path
@@ -15,7 +18,7 @@ import numpy as np
 import onnxruntime as ort
 
 
-def main(bundle: Path, demos: Path) -> None:
+def main(bundle: Path, demos: Path, strip: bool = False) -> None:
     so = ort.SessionOptions()
     so.intra_op_num_threads = 1
     vision = ort.InferenceSession(str(bundle / "vision.onnx"), so)
@@ -25,10 +28,19 @@ def main(bundle: Path, demos: Path) -> None:
     for ep in sorted(p for p in demos.iterdir() if p.name.startswith("ep-")):
         images = np.load(ep / "images.npy")
         x = ((images.astype(np.float32) / 255 - 0.5) / 0.5).transpose(0, 3, 1, 2)
+        mine = []
         for t, target in enumerate(np.load(ep / "targets.npy")):
             out = vision.run(None, {"x": x[t:t + 1]})[0]
             f = localize.run(None, {"g": out})[0] if localize else out
-            err.append(f[0] - target)
+            mine.append(f[0] - target)
+        err += mine
+        if strip:
+            d = np.linalg.norm(mine, axis=1)
+            chars = ["." if e < 0.05 else "o" if e < 0.1 else "X" for e in d]
+            down = np.nonzero(np.load(ep / "actions.npy")[:, 2] < 0)[0]  # dz = -1: over the target
+            if len(down):
+                chars.insert(int(down[0]), "|")
+            print(f"{ep.name} {''.join(chars)}")
     err = np.array(err)
     d = np.linalg.norm(err, axis=1)
     near = d < 0.1
@@ -38,6 +50,7 @@ def main(bundle: Path, demos: Path) -> None:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 3:
+    args = [v for v in sys.argv[1:] if v != "--strip"]
+    if len(args) != 2:
         sys.exit(__doc__)
-    main(Path(sys.argv[1]), Path(sys.argv[2]))
+    main(Path(args[0]), Path(args[1]), "--strip" in sys.argv[1:])

@@ -78,3 +78,22 @@ def shift_scene(fs, c, view: dict, shift_mm: float, gen):
     c2 = c.clone()
     c2[:, :2] += d / 10.0
     return f2, c2
+
+
+def occlude(x, blobs: int, px: int, rgb, prob: float, gen):
+    """Each image, with probability `prob`, with `blobs` squares of `px` pixels in the arm's
+    colour `rgb` (0-255) pasted at uniformly random places. No position is used: where a square
+    falls on the demonstrated target, the action still names that apple, so the trunk learns
+    to mark an apple the arm half covers -- as the gripper does on arrival over its target,
+    where a network trained from actions alone let f jump to the next apple
+    (docs/experiments/table2.md). `x` is normalised to [-1, 1]."""
+    n, _, h, w = x.shape
+    hit = torch.rand(n, generator=gen) < prob
+    uv = torch.stack([torch.randint(0, w - px + 1, (n, blobs), generator=gen),
+                      torch.randint(0, h - px + 1, (n, blobs), generator=gen)], dim=2)
+    colour = (torch.tensor(rgb, dtype=x.dtype) / 255 - 0.5) / 0.5
+    out = x.clone()
+    for i in torch.nonzero(hit).flatten().tolist():
+        for u, v in uv[i].tolist():
+            out[i, :, v:v + px, u:u + px] = colour[:, None, None]
+    return out

@@ -31,7 +31,7 @@ import torch
 import torch.nn.functional as F
 
 from . import loop, recipe
-from .augment import shift_by_cells, shift_scene, shift_table
+from .augment import occlude, shift_by_cells, shift_scene, shift_table
 from .bundle import write_bundle
 from .loop import Batch, add_live_range_args, add_loop_args, entropy_floor_penalty, live_range_penalty
 from .model import HEAD_SIZES, Localizer, Policy, Regression, Trunk, Vision
@@ -145,6 +145,15 @@ def parser() -> argparse.ArgumentParser:
                          "the tip's state moved with it and the action kept (no target position used; 0: off)")
     ap.add_argument("--table-shift-prob", type=float, default=0.5,
                     help="fraction of a batch --table-shift-cells moves")
+    ap.add_argument("--occlude", type=int, default=0, metavar="N",
+                    help="augment (beyond the paper): paste N squares in the arm's colour at random places "
+                         "on a frame, the action kept, so a target the gripper half covers is still marked "
+                         "(no position used; 0: off)")
+    ap.add_argument("--occlude-px", type=int, default=5, help="side of an --occlude square in pixels "
+                    "(the simulated gripper is about 5 px across at 96x96)")
+    ap.add_argument("--occlude-prob", type=float, default=0.5, help="fraction of a batch --occlude covers")
+    ap.add_argument("--occlude-rgb", type=int, nargs=3, default=[60, 60, 70], metavar=("R", "G", "B"),
+                    help="colour of the --occlude squares (default: the simulated arm's)")
     ap.add_argument("--entropy-floor", type=float, default=0.0,
                     help="normalised softmax entropy below which --entropy-weight penalises (0: off)")
     ap.add_argument("--entropy-weight", type=float, default=1.0,
@@ -259,6 +268,8 @@ def main(argv=None) -> int:
             xb, tb, moved = shift_by_cells(xb, tb, a.shift_cells, 4, gen, a.shift_prob)
         if a.table_shift_cells > 0:
             xb, cb, tb = shift_table(xb, cb, tb, a.table_shift_cells, 4, meta["view_mm"], gen, a.table_shift_prob)
+        if a.occlude > 0:
+            xb = occlude(xb, a.occlude, a.occlude_px, a.occlude_rgb, a.occlude_prob, gen)
         # The whole batch is drawn (and shifted) on every rank, then each trains on its share.
         kept_total = int((~moved).sum())  # of the whole batch: each rank's share is divided by it
         mine = loop.shard(a, torch.arange(len(idx)))
@@ -340,6 +351,7 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                 "recipe": recipe.relative(a.recipe) or "", "data_seed": meta["first_seed"], "task": meta["task"],
                 "episodes": n_eps, "frames": len(x), "method": a.method, "steps": a.steps, "aux_f": a.aux_f,
                 "shift_cells": a.shift_cells, "table_shift_cells": a.table_shift_cells,
+                "occlude": a.occlude,
                 "anneal_steps": a.anneal_steps, "score_warmup": a.score_warmup, "policy_first": a.policy_first, "lr_policy_e2e": a.lr_policy_e2e, "kept_step": kept_step, "trained": True,
                 "seconds": round(time.time() - t0), "train_head_accuracy": fit, "policy_steps": a.policy_steps,
                 "policy_shift_mm": a.policy_shift,

@@ -54,7 +54,7 @@ def main() -> int:
                                         "--shift-prob", "0.5", "--aux-f", "1", "--dropout", "0",
                                         "--table-shift-cells", "2", "--entropy-floor", "0.1", "--policy-first", "3",
                                         "--lr-policy-e2e", "3e-3", "--score-warmup", "2", "6",
-                                        "--anneal-steps", "6"]),
+                                        "--anneal-steps", "6", "--occlude", "4", "--occlude-prob", "0.5"]),
     ]
     with tempfile.TemporaryDirectory() as d:
         for module, args in jobs:
