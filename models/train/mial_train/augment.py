@@ -1,7 +1,8 @@
 """Augmentations that keep the labels exact: whole-cell translations of the image (the raster
-order of every object that stays in view is unchanged, the label moves with it), and the
+order of every object that stays in view is unchanged, the label moves with it), the
 table moved under a calibrated camera (the tip's state moved with the image, the expert's
-relative action kept)."""
+relative action kept), and arm-coloured squares pasted over the image (the action kept: the
+apple under a square is still the one the expert went for)."""
 from __future__ import annotations
 
 import torch
