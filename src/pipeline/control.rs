@@ -305,11 +305,25 @@ fn wait_outcome(
 
 /// crossbeam allocates a thread's waker context, and grows a channel's waiter list, the first
 /// time that thread blocks on the channel. On a loaded machine the first real wait can fall
-/// after warm-up, so the control thread blocks once here, on the still empty outcome channel
-/// (no job has been sent), long enough to park.
+/// after warm-up, so the control thread blocks here first, on the still empty outcome channel
+/// (no job has been sent), until it has parked. One short wait is not enough: crossbeam spins
+/// and yields before it parks, and on a loaded machine the yields alone outlast 2 ms, so the
+/// wait times out without parking (measured: 6 of 15 runs of the allocation test failed beside
+/// four busy loops). The wait doubles until the allocation is seen, at most 8 times (0.5 s);
+/// without the counting allocator (`telemetry::CountingAlloc`) nothing can be seen, so it
+/// waits once.
 fn prime_waker(outcome_rx: &Receiver<Outcome>) {
-    // Nothing can arrive (no job has been sent), so every result is a timeout to ignore.
-    if let Ok(o) = outcome_rx.recv_timeout(Duration::from_millis(2)) {
-        debug_assert!(false, "an outcome for tick {} before any job was sent", o.tick);
+    let probe = thread_allocations();
+    drop(std::hint::black_box(Box::new(0u8)));
+    let attempts = if thread_allocations() > probe { 8 } else { 1 };
+    for attempt in 0..attempts {
+        let before = thread_allocations();
+        // Nothing can arrive (no job has been sent), so every result is a timeout to ignore.
+        if let Ok(o) = outcome_rx.recv_timeout(Duration::from_millis(2 << attempt)) {
+            debug_assert!(false, "an outcome for tick {} before any job was sent", o.tick);
+        }
+        if thread_allocations() > before {
+            return;
+        }
     }
 }

@@ -191,6 +191,16 @@ class _Steps(nn.Module):
         return self.last.loss
 
 
+def lr_factor(a, group: dict, step: int) -> float:
+    """The half-cosine decay (--cosine) times the group's own linear warm-up: a group may carry
+    "warmup": (start, steps), its lr 0 up to step `start` and rising to full over `steps`."""
+    f = 0.5 * (1 + math.cos(math.pi * (step - 1) / a.steps)) if a.cosine else 1.0
+    start, ramp = group.get("warmup", (0, 0))
+    if ramp > 0:
+        f *= min(1.0, max(0.0, (step - start) / ramp))
+    return f
+
+
 def run(a, groups: list[dict], batch_fn: Callable[[int], Batch], *, modules, trunk: nn.Module | None,
         tag: str, every: Callable[[int], str] | None = None) -> BestWindow | None:
     """Train for a.steps; returns the keeper when --keep-best asked for one (restored)."""
@@ -203,9 +213,8 @@ def run(a, groups: list[dict], batch_fn: Callable[[int], Batch], *, modules, tru
     model = torch.nn.parallel.DistributedDataParallel(steps, find_unused_parameters=True) if a.world > 1 else steps
     t0 = time.time()
     for step in range(1, a.steps + 1):
-        if a.cosine:
-            for grp, lr in zip(opt.param_groups, base):
-                grp["lr"] = lr * 0.5 * (1 + math.cos(math.pi * (step - 1) / a.steps))
+        for grp, lr in zip(opt.param_groups, base):
+            grp["lr"] = lr * lr_factor(a, grp, step)
         loss = model(step)
         b = steps.last
         opt.zero_grad(set_to_none=True)

@@ -172,6 +172,10 @@ def parser() -> argparse.ArgumentParser:
                     help="hold the trunk for the first STEPS steps, training the policy alone on the "
                          "untrained network's f, so that the trunk's first gradients carry what the "
                          "image adds to the state rather than the policy's untrained bias (0: off)")
+    ap.add_argument("--trunk-warmup", type=int, default=0, metavar="STEPS",
+                    help="ramp the trunk's lr linearly from 0 over STEPS steps after --policy-first "
+                         "releases it (0: full lr at once). Measured on a failing seed: it removes the "
+                         "jump of g's mean at the release but the drift comes later (table2.md)")
     ap.add_argument("--lr-policy-e2e", type=float, metavar="LR",
                     help="Adam lr of the policy in the end-to-end stage (default: --lr). Higher keeps the "
                          "policy near its best fit on the current f, so the gradient reaching the image "
@@ -248,7 +252,10 @@ def main(argv=None) -> int:
             m.to(a.device)
     prev = one_hot_prev(cls)
     main_params = list(trunk.parameters()) + (list(reg.parameters()) if reg else [])
-    groups = [{"params": main_params, "lr": a.lr},
+    # Adam's first steps on fresh moments are lr-sized whatever the gradient's size, so a trunk
+    # released after --policy-first moves every weight the same length at once (measured: g's
+    # mean -0.05 -> +0.82 within 50 steps); --trunk-warmup ramps its lr instead.
+    groups = [{"params": main_params, "lr": a.lr, "warmup": (a.policy_first, a.trunk_warmup)},
               {"params": list(policy.parameters()), "lr": a.lr if a.lr_policy_e2e is None else a.lr_policy_e2e}]
     if loc is not None:
         groups.append({"params": [p for p in loc.parameters() if p.requires_grad], "lr": a.lr_loc})
@@ -352,7 +359,7 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                 "episodes": n_eps, "frames": len(x), "method": a.method, "steps": a.steps, "aux_f": a.aux_f,
                 "shift_cells": a.shift_cells, "table_shift_cells": a.table_shift_cells,
                 "occlude": a.occlude,
-                "anneal_steps": a.anneal_steps, "score_warmup": a.score_warmup, "policy_first": a.policy_first, "lr_policy_e2e": a.lr_policy_e2e, "kept_step": kept_step, "trained": True,
+                "anneal_steps": a.anneal_steps, "score_warmup": a.score_warmup, "policy_first": a.policy_first, "trunk_warmup": a.trunk_warmup, "lr_policy_e2e": a.lr_policy_e2e, "kept_step": kept_step, "trained": True,
                 "seconds": round(time.time() - t0), "train_head_accuracy": fit, "policy_steps": a.policy_steps,
                 "policy_shift_mm": a.policy_shift,
                 **({f"val_{k}": v for k, v in val.items()} if val else {}), "torch": torch.__version__})
