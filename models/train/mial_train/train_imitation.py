@@ -254,7 +254,8 @@ def main(argv=None) -> int:
     main_params = list(trunk.parameters()) + (list(reg.parameters()) if reg else [])
     # Adam's first steps on fresh moments are lr-sized whatever the gradient's size, so a trunk
     # released after --policy-first moves every weight the same length at once (measured: g's
-    # mean -0.05 -> +0.82 within 50 steps); --trunk-warmup ramps its lr instead.
+    # mean -0.05 -> +0.82 within 50 steps). --trunk-warmup ramps its lr instead; on the seed
+    # measured that removed the jump but not the drift that followed (table2.md).
     groups = [{"params": main_params, "lr": a.lr, "warmup": (a.policy_first, a.trunk_warmup)},
               {"params": list(policy.parameters()), "lr": a.lr if a.lr_policy_e2e is None else a.lr_policy_e2e}]
     if loc is not None:
