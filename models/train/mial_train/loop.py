@@ -110,7 +110,8 @@ def entropy_floor_penalty(z: torch.Tensor, floor: float, weight: float) -> torch
     gradient with respect to every logit, so nothing reaches the trunk and g freezes wherever
     it is (measured: the gradient of the trunk's last convolution fell from 4.8e-2 to exactly 0
     by step 240 of an action-only reach run, docs/experiments/collapse.md). `z` [N, cells] are
-    the logits as the softmax sees them; H is normalised by log(cells), so a good peak over a 3x3 patch of a 24x24 map has H = 0.35."""
+    the logits as the softmax sees them; H is normalised by log(cells), so a good peak over a
+    3x3 patch of a 24x24 map has H = 0.35."""
     if floor <= 0 or z is None:
         return torch.zeros(())
     logp = torch.log_softmax(z.float(), dim=1)
@@ -191,14 +192,17 @@ class _Steps(nn.Module):
         return self.last.loss
 
 
+def ramp(step: int, start: int, steps: int) -> float:
+    """0 up to step `start`, rising linearly to 1 over `steps` steps (the schedules' one shape)."""
+    return min(1.0, max(0.0, (step - start) / max(steps, 1)))
+
+
 def lr_factor(a, group: dict, step: int) -> float:
     """The half-cosine decay (--cosine) times the group's own linear warm-up: a group may carry
     "warmup": (start, steps), its lr 0 up to step `start` and rising to full over `steps`."""
     f = 0.5 * (1 + math.cos(math.pi * (step - 1) / a.steps)) if a.cosine else 1.0
-    start, ramp = group.get("warmup", (0, 0))
-    if ramp > 0:
-        f *= min(1.0, max(0.0, (step - start) / ramp))
-    return f
+    start, steps = group.get("warmup", (0, 0))
+    return f * ramp(step, start, steps) if steps > 0 else f
 
 
 def run(a, groups: list[dict], batch_fn: Callable[[int], Batch], *, modules, trunk: nn.Module | None,

@@ -203,7 +203,7 @@ def localizer_schedule(loc, a, step: int) -> None:
         loc.temperature = min(1.0, a.anneal_from + (1.0 - a.anneal_from) * (step - 1) / a.anneal_steps)
     if a.score_warmup is not None:
         lo, hi = a.score_warmup
-        loc.score_factor = min(1.0, max(0.0, (step - lo) / max(hi - lo, 1)))
+        loc.score_factor = loop.ramp(step, lo, hi - lo)
 
 
 @contextlib.contextmanager
