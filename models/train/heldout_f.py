@@ -15,24 +15,19 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import onnxruntime as ort
+
+from onnx_bundle import locate, preprocess, sessions
 
 
 def main(bundle: Path, demos: Path, strip: bool = False) -> None:
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = 1
-    vision = ort.InferenceSession(str(bundle / "vision.onnx"), so)
-    loc = bundle / "localize.onnx"
-    localize = ort.InferenceSession(str(loc), so) if loc.exists() else None
+    vision, localize = sessions(bundle, "vision", "localize")
     err = []
     for ep in sorted(p for p in demos.iterdir() if p.name.startswith("ep-")):
         images = np.load(ep / "images.npy")
-        x = ((images.astype(np.float32) / 255 - 0.5) / 0.5).transpose(0, 3, 1, 2)
+        x = preprocess(bundle, images)
         mine = []
         for t, target in enumerate(np.load(ep / "targets.npy")):
-            out = vision.run(None, {"x": x[t:t + 1]})[0]
-            f = localize.run(None, {"g": out})[0] if localize else out
-            mine.append(f[0] - target)
+            mine.append(locate(vision, localize, x[t:t + 1])[0] - target)
         err += mine
         if strip:
             d = np.linalg.norm(mine, axis=1)

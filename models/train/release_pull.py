@@ -17,7 +17,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import onnxruntime as ort
+
+from onnx_bundle import locate, preprocess, sessions
 
 HEADS = (3, 3, 3, 2)
 OFFSETS = (0, 3, 6, 9)
@@ -46,17 +47,14 @@ def frame_pull(policy, f: np.ndarray, c: np.ndarray, cls: np.ndarray, eps: float
 
 
 def main(bundle: Path, demos: Path) -> None:
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = 1
-    vision, localize, policy = (ort.InferenceSession(str(bundle / f"{n}.onnx"), so)
-                                for n in ("vision", "localize", "policy"))
+    vision, localize, policy = sessions(bundle, "vision", "localize", "policy")
     pulls, dirs = [], []
     for ep in sorted(p for p in demos.iterdir() if p.name.startswith("ep-")):
         images, states = np.load(ep / "images.npy"), np.load(ep / "states.npy").astype(np.float32)
         cls = np.load(ep / "actions.npy").astype(np.int64) + np.array([1, 1, 1, 0])  # dx,dy,dz -> 0..2
-        x = ((images.astype(np.float32) / 255 - 0.5) / 0.5).transpose(0, 3, 1, 2)
+        x = preprocess(bundle, images)
         for t, target in enumerate(np.load(ep / "targets.npy")):
-            f = localize.run(None, {"g": vision.run(None, {"x": x[t:t + 1]})[0]})[0].astype(np.float32)
+            f = locate(vision, localize, x[t:t + 1]).astype(np.float32)
             pulls.append(frame_pull(policy, f, states[t:t + 1], cls[t]))
             dirs.append(target - f[0])
     p, d = np.array(pulls), np.array(dirs)

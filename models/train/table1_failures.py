@@ -21,7 +21,8 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
-import onnxruntime as ort
+
+from onnx_bundle import locate, preprocess, sessions
 
 QUADRANTS = ["top-left", "top-right", "bottom-left", "bottom-right (never trained)"]
 
@@ -34,15 +35,11 @@ def quadrant(xy: np.ndarray, size: int) -> np.ndarray:
 
 def predict(bundle: Path, images: np.ndarray) -> np.ndarray:
     """f in pixels for every image, through the bundle's two ONNX graphs."""
-    m = tomllib.loads((bundle / "manifest.toml").read_text())["input"]
-    vision = ort.InferenceSession(str(bundle / "vision.onnx"))
-    loc = ort.InferenceSession(str(bundle / "localize.onnx"))
-    x = (images.astype(np.float32) / 255.0 - np.array(m["mean"], np.float32)) / np.array(m["std"], np.float32)
-    x = x.transpose(0, 3, 1, 2)
+    vision, loc = sessions(bundle, "vision", "localize")
+    x = preprocess(bundle, images)
     out = np.empty((len(images), 2), np.float32)
     for i in range(len(images)):
-        g = vision.run(None, {"x": x[i:i + 1]})[0]
-        out[i] = loc.run(None, {"g": g})[0][0]
+        out[i] = locate(vision, loc, x[i:i + 1])[0]
     return out * images.shape[1]
 
 
