@@ -17,6 +17,33 @@ ACTION_HEADS = [("dx", [-1, 0, 1]), ("dy", [-1, 0, 1]), ("dz", [-1, 0, 1]), ("gr
 STATE_LAYOUT = ["x", "y", "z", "gripper"]
 
 
+def read_trunk(trunk: torch.nn.Module, loc: Localizer | None, bundle: Path) -> None:
+    """Load a score-map bundle's trained trunk into `trunk`: vision.onnx's initializers are the
+    Vision module's state (trunk.body.N.*). The localizer stays the caller's, so its 1x1 weight
+    must be the bundle's (the same --sharpness), or f would not be the one the bundle computes."""
+    import onnx
+    from onnx import numpy_helper
+
+    def weights(graph: str, prefix: str) -> dict[str, torch.Tensor]:
+        path = bundle / graph
+        if not path.is_file():
+            raise SystemExit(f"{path}: no such graph (--vision-from needs a score-map bundle directory)")
+        return {t.name[len(prefix):]: torch.from_numpy(numpy_helper.to_array(t).copy())
+                for t in onnx.load(str(path)).graph.initializer if t.name.startswith(prefix)}
+    state = weights("vision.onnx", "trunk.")
+    mine = trunk.state_dict()
+    if state.keys() != mine.keys() or any(state[k].shape != mine[k].shape for k in mine):
+        raise SystemExit(f"{bundle / 'vision.onnx'}: not this trunk (a score-map bundle of the same "
+                         f"input size is needed; found {sorted(state)[:3]}...)")
+    trunk.load_state_dict(state)
+    if loc is not None:
+        theirs = weights("localize.onnx", "loc.conv.").get("weight")
+        if theirs is None or not torch.allclose(theirs, loc.conv.weight.detach()):
+            raise SystemExit(f"{bundle / 'localize.onnx'}: loc.conv.weight "
+                             f"{None if theirs is None else theirs.flatten().tolist()} is not this run's "
+                             f"{loc.conv.weight.flatten().tolist()} (pass the bundle's --sharpness)")
+
+
 def write_png(path: Path, rgb: np.ndarray) -> None:
     """Minimal RGB8 PNG writer, so the trainer needs no imaging library."""
     h, w, _ = rgb.shape

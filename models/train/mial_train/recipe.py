@@ -60,6 +60,15 @@ def load(path: Path, ap: argparse.ArgumentParser) -> dict:
     return out
 
 
+def in_repository(path: Path | None) -> Path | None:
+    """A path a recipe names: as given when it exists from here, else from the repository's top
+    (recipes name committed bundles as models/NAME, whatever directory the trainer runs in)."""
+    if path is None or path.exists() or path.is_absolute():
+        return path
+    top = Path(__file__).resolve().parents[3] / path
+    return top if top.exists() else path
+
+
 def relative(path: Path | None) -> str | None:
     """A path as the manifest records it: relative to the repository, never absolute."""
     if path is None:

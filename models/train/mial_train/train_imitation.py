@@ -32,7 +32,7 @@ import torch.nn.functional as F
 
 from . import loop, recipe
 from .augment import occlude, shift_by_cells, shift_scene, shift_table
-from .bundle import write_bundle
+from .bundle import read_trunk, write_bundle
 from .loop import Batch, add_live_range_args, add_loop_args, entropy_floor_penalty, live_range_penalty
 from .model import HEAD_SIZES, Localizer, Policy, Regression, Trunk, Vision
 
@@ -172,10 +172,15 @@ def parser() -> argparse.ArgumentParser:
                     help="hold the trunk for the first STEPS steps, training the policy alone on the "
                          "untrained network's f, so that the trunk's first gradients carry what the "
                          "image adds to the state rather than the policy's untrained bias (0: off)")
+    ap.add_argument("--zero-f-weights", action=argparse.BooleanOptionalAction, default=False,
+                    help="with --policy-first: the policy sees f at the image centre while the trunk is "
+                         "held and its first layer's weights on f are set to 0 at the release, so the "
+                         "first pull on f grows from the data's correlation, not the seed's random signs")
     ap.add_argument("--trunk-warmup", type=int, default=0, metavar="STEPS",
                     help="ramp the trunk's lr linearly from 0 over STEPS steps after --policy-first "
-                         "releases it (0: full lr at once). Measured on a failing seed: it removes the "
-                         "jump of g's mean at the release but the drift comes later (table2.md)")
+                         "releases it (0: full lr at once). Alone, on a failing seed, it removed the "
+                         "jump of g's mean at the release but the drift came later; with --zero-f-weights it is "
+                         "in the reach recipe (table2.md)")
     ap.add_argument("--lr-policy-e2e", type=float, metavar="LR",
                     help="Adam lr of the policy in the end-to-end stage (default: --lr). Higher keeps the "
                          "policy near its best fit on the current f, so the gradient reaching the image "
@@ -186,6 +191,10 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--policy-shift", type=float, default=0.0, metavar="MM",
                     help="--policy-steps sees each frame with the table moved by up to MM (needs the "
                          "camera's calibration, meta.json view_mm; 0: off)")
+    ap.add_argument("--vision-from", type=Path, metavar="BUNDLE",
+                    help="start the trunk from BUNDLE's trained vision.onnx (a score-map bundle, e.g. one "
+                         "trained on another task's demonstrations of the same objects); with --steps 0 "
+                         "only the policy stage trains, on that network's f")
     ap.add_argument("--val", type=Path, help="held-out `mial record` directory to report on (never trained on)")
     add_live_range_args(ap)
     add_loop_args(ap, steps=1500, lr=1e-3, clip=1.0)
@@ -246,6 +255,8 @@ def main(argv=None) -> int:
     x, c, cls, tgt, raw, states, meta, n_eps = load(a.data)
     h, w = x.shape[2], x.shape[3]
     trunk, loc, reg = build(a, h, w)
+    if a.vision_from is not None:
+        read_trunk(trunk, loc, recipe.in_repository(a.vision_from))
     policy = NormalisedPolicy(c.mean(dim=0), c.std(dim=0).clamp(min=1e-3))
     for m in (trunk, loc, reg, policy):
         if m is not None:
@@ -266,6 +277,17 @@ def main(argv=None) -> int:
     print(f"{tag} {n_eps} episodes, {len(x)} frames {w}x{h}", flush=True)
     held_out = load(a.val) if a.val is not None else None
     last = {}
+
+    def policy_f(step: int, f: torch.Tensor) -> torch.Tensor:
+        # While the trunk is held, f is nearly constant and its weights would drift as a bias
+        # would; the centre is 0 once standardised, so they get no gradient until they are zeroed.
+        if not a.zero_f_weights or step > a.policy_first + 1:
+            return f
+        if step == a.policy_first + 1:
+            with torch.no_grad():
+                policy.trunk[0].weight[:, :f.shape[1]].zero_()
+            return f
+        return torch.full_like(f, 0.5)
 
     def batch(step: int) -> Batch:
         localizer_schedule(loc, a, step)
@@ -289,7 +311,7 @@ def main(argv=None) -> int:
         # The localizer in f32: score differences of neighbouring cells (1/(H*W)) vanish in bf16.
         f = loc(g.float()) if loc is not None else reg(g.float())
         keep_a = ~moved
-        logits = policy(f.float()[keep_a], cb[keep_a], pb[keep_a])
+        logits = policy(policy_f(step, f.float())[keep_a], cb[keep_a], pb[keep_a])
         # Summed over this rank's kept samples, divided by the whole batch's: the ranks' mean
         # gradient is then the one-process gradient whatever each share kept.
         loss = heads_loss(logits, kb[keep_a], "sum") * (a.world / kept_total) if keep_a.any() else f.sum() * 0
@@ -360,7 +382,8 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                 "episodes": n_eps, "frames": len(x), "method": a.method, "steps": a.steps, "aux_f": a.aux_f,
                 "shift_cells": a.shift_cells, "table_shift_cells": a.table_shift_cells,
                 "occlude": a.occlude,
-                "anneal_steps": a.anneal_steps, "score_warmup": a.score_warmup, "policy_first": a.policy_first, "trunk_warmup": a.trunk_warmup, "lr_policy_e2e": a.lr_policy_e2e, "kept_step": kept_step, "trained": True,
+                "anneal_steps": a.anneal_steps, "score_warmup": a.score_warmup, "policy_first": a.policy_first, "trunk_warmup": a.trunk_warmup, "zero_f_weights": a.zero_f_weights,
+                "vision_from": recipe.relative(recipe.in_repository(a.vision_from)), "lr_policy_e2e": a.lr_policy_e2e, "kept_step": kept_step, "trained": True,
                 "seconds": round(time.time() - t0), "train_head_accuracy": fit, "policy_steps": a.policy_steps,
                 "policy_shift_mm": a.policy_shift,
                 **({f"val_{k}": v for k, v in val.items()} if val else {}), "torch": torch.__version__})
