@@ -8,6 +8,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use mial::robot::arm::{Effector, StepSent};
+use mial::robot::driver::Origin;
 use mial::robot::{Arm, DobotProtocol, Gripper, Link};
 use mial::safety::Limits;
 use mial::sim::dobot_peer::{Loopback, Motion, PeerCore};
@@ -103,6 +104,23 @@ fn with_two_pending_a_slow_arm_is_planned_from_the_end_of_its_queue() {
         r.arm.step(delta, Gripper::Open, None).unwrap();
     }
     assert!(r.core.lock().unwrap().stats().outside_box > 0, "planning from the reported pose must overshoot");
+}
+
+#[test]
+fn an_arm_passing_the_same_point_twice_is_not_taken_for_settled() {
+    // The case the property below found (index counting the running command, 60 mm/s, 38 ms
+    // replies): -10 then +10 mm in y queued at the +y wall, the pose read on the way down and
+    // again on the way back up 0.02 mm apart, the second read with nothing pending. Planned
+    // from that pose instead of the queued end, the next +y step would end 4 mm past the wall.
+    let mut o = Origin::default();
+    assert_eq!(o.observe([280.0, 75.0, 120.0], 0), [280.0, 75.0, 120.0]);
+    o.sent([0.0, -10.0, 0.0]);
+    o.observe([280.0, 75.0, 120.0], 1);
+    o.sent([0.0, 10.0, 0.0]);
+    assert_eq!(o.observe([280.0, 71.04, 120.0], 1), [280.0, 75.0, 120.0]);
+    assert_eq!(o.observe([280.0, 71.02, 120.0], 0), [280.0, 75.0, 120.0], "still on its way to the end");
+    // Two reads with nothing pending and nothing sent between them: now it has stopped.
+    assert_eq!(o.observe([280.0, 71.02, 120.0], 0), [280.0, 71.02, 120.0], "a move cut short is settled");
 }
 
 fn actions() -> impl Strategy<Value = Vec<[i32; 3]>> {

@@ -74,7 +74,11 @@ pub trait ArmDriver: Send + std::fmt::Debug {
 pub struct Origin {
     /// End of the last motion sent, until the arm is seen there (or settled elsewhere).
     sent_end: Option<[f32; 3]>,
-    /// Pose of the previous read, to tell a settled arm from a moving one.
+    /// Pose of the previous read if nothing was pending then and nothing has been sent since,
+    /// to tell a settled arm from a moving one. Between two such reads the arm can only be on
+    /// the last leg of one straight motion, so an unchanged pose means it stopped; across a
+    /// new or still queued motion it may pass the same point twice (a reversal), which an
+    /// arm whose queue index counts the running command as done reports with nothing pending.
     last_pose: Option<[f32; 3]>,
     /// What the last [`Origin::observe`] returned: what a step's delta is relative to.
     from: [f32; 3],
@@ -87,7 +91,7 @@ impl Origin {
     /// cut short: it will not get any further).
     pub fn observe(&mut self, pose: [f32; 3], pending: u64) -> [f32; 3] {
         let settled = self.last_pose.is_some_and(|p| (0..3).all(|k| (pose[k] - p[k]).abs() <= SETTLED_MM));
-        self.last_pose = Some(pose);
+        self.last_pose = (pending == 0).then_some(pose);
         self.from = match self.sent_end {
             Some(end) => {
                 let arrived = (0..3).all(|k| (pose[k] - end[k]).abs() <= ARRIVED_MM);
@@ -108,6 +112,7 @@ impl Origin {
         let f = self.from;
         self.from = [f[0] + delta[0], f[1] + delta[1], f[2] + delta[2]];
         self.sent_end = Some(self.from);
+        self.last_pose = None;
     }
 
     /// Nothing sent is pending any more (the queue was cleared, the motion stopped).
