@@ -256,7 +256,8 @@ def main(argv=None) -> int:
     h, w = x.shape[2], x.shape[3]
     trunk, loc, reg = build(a, h, w)
     if a.vision_from is not None:
-        read_trunk(trunk, loc, recipe.in_repository(a.vision_from))
+        a.vision_from = recipe.in_repository(a.vision_from)  # resolved once: loaded and recorded
+        read_trunk(trunk, loc, a.vision_from)
     policy = NormalisedPolicy(c.mean(dim=0), c.std(dim=0).clamp(min=1e-3))
     for m in (trunk, loc, reg, policy):
         if m is not None:
@@ -383,7 +384,7 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                 "shift_cells": a.shift_cells, "table_shift_cells": a.table_shift_cells,
                 "occlude": a.occlude,
                 "anneal_steps": a.anneal_steps, "score_warmup": a.score_warmup, "policy_first": a.policy_first, "trunk_warmup": a.trunk_warmup, "zero_f_weights": a.zero_f_weights,
-                "vision_from": recipe.relative(recipe.in_repository(a.vision_from)), "lr_policy_e2e": a.lr_policy_e2e, "kept_step": kept_step, "trained": True,
+                "vision_from": recipe.relative(a.vision_from), "lr_policy_e2e": a.lr_policy_e2e, "kept_step": kept_step, "trained": True,
                 "seconds": round(time.time() - t0), "train_head_accuracy": fit, "policy_steps": a.policy_steps,
                 "policy_shift_mm": a.policy_shift,
                 **({f"val_{k}": v for k, v in val.items()} if val else {}), "torch": torch.__version__})
