@@ -1,12 +1,14 @@
 """Plot the collapse diagnostics of training runs (`--diag FILE.jsonl`) side by side.
 
-    python models/train/plot_diag.py [--softmax] OUT.png RUN.jsonl[=LABEL] ...
+    python models/train/plot_diag.py [--softmax | --sign] OUT.png RUN.jsonl[=LABEL] ...
 
 One column per run: the loss, the fraction of g cells saturated at -1 and at +1 and with an
 exactly zero tanh gradient, the mean pre-tanh activation, and the total gradient norm.
 --softmax plots the spatial softmax's side instead (imitation runs): the loss, the softmax's
 normalised entropy, the batch's |f - target| (logged, never trained on with --aux-f 0) and
-the gradient norm of the trunk's last 1x1 convolution.
+the gradient norm of the trunk's last 1x1 convolution. --sign plots which way the map marks
+the target (imitation runs logged with f_corr_x/y and g_skew): the loss, g's spatial mean, the
+batch's correlation of f with the target per axis (logged only) and g's skewness over the cells.
 """
 from __future__ import annotations
 
@@ -20,10 +22,24 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 
+def plot_sign(ax, step, rows) -> None:
+    ax[1].plot(step, [r.get("g_mean", 0) for r in rows])
+    ax[1].axhline(0, color="0.7", lw=0.5)
+    ax[1].set_ylim(-1.05, 1.05)
+    ax[2].plot(step, [r.get("f_corr_x", 0) for r in rows], label="x")
+    ax[2].plot(step, [r.get("f_corr_y", 0) for r in rows], label="y")
+    ax[2].axhline(0, color="0.7", lw=0.5)
+    ax[2].set_ylim(-1.05, 1.05)
+    ax[3].plot(step, [r.get("g_skew", 0) for r in rows])
+    ax[3].axhline(0, color="0.7", lw=0.5)
+    ax[3].set_xlabel("step")
+
+
 def main() -> int:
     args = sys.argv[1:]
-    softmax = bool(args) and args[0] == "--softmax"
-    args = args[1:] if softmax else args
+    mode = args[0] if args and args[0] in ("--softmax", "--sign") else ""
+    softmax, sign = mode == "--softmax", mode == "--sign"
+    args = args[1:] if mode else args
     if len(args) < 2:
         print(__doc__)
         return 2
@@ -36,6 +52,9 @@ def main() -> int:
         ax = axes[:, col]
         ax[0].set_title(label or Path(path).stem, fontsize=9)
         ax[0].semilogy(step, [r["loss"] for r in rows])
+        if sign:
+            plot_sign(ax, step, rows)
+            continue
         if softmax:
             ax[1].plot(step, [r.get("entropy", 0) for r in rows])
             ax[1].set_ylim(-0.02, 1.02)
@@ -51,10 +70,14 @@ def main() -> int:
         ax[2].axhspan(-3, 3, color="0.9")
         ax[3].semilogy(step, [max(r["grad_total"], 1e-20) for r in rows])
         ax[3].set_xlabel("step")
-    if softmax:
-        for row, name in enumerate(["action loss", "softmax entropy (normalised)", "|f - target| (batch)",
-                                    "gradient of the last 1x1 conv"]):
+    labels = {"--sign": ["action loss", "mean of g", "corr(f, target) (batch)", "skewness of g"],
+              "--softmax": ["action loss", "softmax entropy (normalised)", "|f - target| (batch)",
+                            "gradient of the last 1x1 conv"]}.get(mode)
+    if labels:
+        for row, name in enumerate(labels):
             axes[row, 0].set_ylabel(name)
+        if sign:
+            axes[2, 0].legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(out, dpi=80)
         print(f"wrote {out}")

@@ -119,6 +119,26 @@ def entropy_floor_penalty(z: torch.Tensor, floor: float, weight: float) -> torch
     return weight * torch.relu(floor - h).mean()
 
 
+def peak_up_penalty(g: torch.Tensor, weight: float, std_floor: float = 0.05) -> torch.Tensor:
+    """Asks each map to mark by a peak, not a dip: mean(relu(-skewness)) of g over the cells.
+    While g's contrast is small the softmax is linear in g, so a map that lowers the target
+    (f moved away from it) carries the same information as one that raises it, and which one
+    forms is the seed's coin; only the peak survives the sharp softmax and the score map
+    (docs/experiments/table2.md). The spread is floored at `std_floor` so that the prior stays
+    weak while the contrast is still noise."""
+    if weight <= 0:
+        return torch.zeros(())
+    return weight * torch.relu(-skewness(g, std_floor)).mean()
+
+
+def skewness(g: torch.Tensor, std_floor: float = 0.05) -> torch.Tensor:
+    """Each map's skewness over its cells [N], its spread floored at `std_floor`."""
+    v = g.float().flatten(1)
+    d = v - v.mean(dim=1, keepdim=True)
+    sd = d.pow(2).mean(dim=1).sqrt().clamp(min=std_floor)
+    return d.pow(3).mean(dim=1) / sd.pow(3)
+
+
 def diagnostics(g: torch.Tensor | None, logits: torch.Tensor | None, pre: torch.Tensor | None) -> dict:
     d = {}
     if g is not None:

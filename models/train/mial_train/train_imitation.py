@@ -33,7 +33,8 @@ import torch.nn.functional as F
 from . import loop, recipe
 from .augment import occlude, shift_by_cells, shift_scene, shift_table
 from .bundle import read_trunk, write_bundle
-from .loop import Batch, add_live_range_args, add_loop_args, entropy_floor_penalty, live_range_penalty
+from .loop import (Batch, add_live_range_args, add_loop_args, entropy_floor_penalty, live_range_penalty,
+                   peak_up_penalty, skewness)
 from .model import HEAD_SIZES, Localizer, Policy, Regression, Trunk, Vision
 
 MEAN, STD = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
@@ -89,6 +90,14 @@ def heads_loss(logits: torch.Tensor, cls: torch.Tensor, reduction: str = "mean")
     """Eq. 1 under teacher forcing: the sum of the four heads' cross-entropies."""
     return sum(F.cross_entropy(logits[:, off:off + n], cls[:, i], reduction=reduction)
                for i, (off, n) in enumerate(zip(OFFSETS, HEAD_SIZES)))
+
+
+def f_corr(f: torch.Tensor, tgt: torch.Tensor) -> dict:
+    """The batch's correlation of f with the target per image axis (diagnostics only): a code
+    that marks the target by a dip instead of a peak reads as a negative one."""
+    df, dt = f - f.mean(0), tgt - tgt.mean(0)
+    r = (df * dt).sum(0) / (df.norm(dim=0) * dt.norm(dim=0)).clamp(min=1e-12)
+    return {"f_corr_x": float(r[0]), "f_corr_y": float(r[1])}
 
 
 def locate(vision, loc, x: torch.Tensor) -> torch.Tensor:
@@ -156,6 +165,9 @@ def parser() -> argparse.ArgumentParser:
                     help="colour of the --occlude squares (default: the simulated arm's)")
     ap.add_argument("--entropy-floor", type=float, default=0.0,
                     help="normalised softmax entropy below which --entropy-weight penalises (0: off)")
+    ap.add_argument("--peak-up", type=float, default=0.0,
+                    help="weight of mean(relu(-skewness of g over the cells)): the map marks by a peak, "
+                         "not a dip (0: off; beyond the paper, no position used)")
     ap.add_argument("--entropy-weight", type=float, default=1.0,
                     help="weight of mean(relu(floor - H)) on each sample's normalised softmax entropy H")
     ap.add_argument("--anneal-steps", type=int, default=0,
@@ -321,9 +333,11 @@ def main(argv=None) -> int:
         loss = loss + live_range_penalty(u, a.live_margin, a.live_weight)
         z = loc.logits(g.float()).flatten(1) * loc.temperature if loc is not None else None
         loss = loss + entropy_floor_penalty(z, a.entropy_floor, a.entropy_weight)
+        loss = loss + peak_up_penalty(g, a.peak_up)
         f_err = float(((f.detach().float() - tb) ** 2).sum(dim=1).sqrt().mean())
         last.update(g=g.detach(), f_err=f_err, f_mean=f.detach().float().mean(0).tolist())
-        return Batch(loss, g=g, logits=z, pre=u, log={"f_err": f_err})
+        return Batch(loss, g=g, logits=z, pre=u, log={"f_err": f_err, **f_corr(f.detach().float(), tb),
+                                                      "g_skew": float(skewness(g.detach(), 1e-6).mean())})
 
     def progress(step: int) -> str:
         # g pinned at -1 everywhere is the collapse to a constant f: worth seeing early.
@@ -334,9 +348,14 @@ def main(argv=None) -> int:
         if held_out is not None and (step % 250 == 0 or step == a.steps):
             trunk.eval()
             with exported_layer(loc):  # measured on the layer as it will be exported
-                err = (locate(Vision(trunk, reg), loc, held_out[0]) - held_out[3]).norm(dim=1).mean()
+                vf = locate(Vision(trunk, reg), loc, held_out[0])
+            err = (vf - held_out[3]).norm(dim=1).mean()
+            # The held-out demonstrations' own actions: what a run can be judged by without
+            # positions (the f error beside it is for the report).
+            with torch.no_grad():
+                act = heads_loss(policy(policy_f(step, vf), held_out[1], one_hot_prev(held_out[2])), held_out[2])
             trunk.train()
-            msg += f" held-out |f - target| {float(err):.3f}"
+            msg += f" held-out |f - target| {float(err):.3f} action loss {float(act):.3f}"
         return msg
 
     keep = loop.run(a, groups, batch, modules=[m for m in (trunk, loc, reg, policy) if m is not None],
@@ -384,6 +403,7 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                 "shift_cells": a.shift_cells, "table_shift_cells": a.table_shift_cells,
                 "occlude": a.occlude,
                 "anneal_steps": a.anneal_steps, "score_warmup": a.score_warmup, "policy_first": a.policy_first, "trunk_warmup": a.trunk_warmup, "zero_f_weights": a.zero_f_weights,
+                "peak_up": a.peak_up,
                 "vision_from": recipe.relative(a.vision_from), "lr_policy_e2e": a.lr_policy_e2e, "kept_step": kept_step, "trained": True,
                 "seconds": round(time.time() - t0), "train_head_accuracy": fit, "policy_steps": a.policy_steps,
                 "policy_shift_mm": a.policy_shift,
