@@ -124,8 +124,9 @@ def peak_up_penalty(g: torch.Tensor, weight: float, std_floor: float = 0.05) -> 
     While g's contrast is small the softmax is linear in g, so a map that lowers the target
     (f moved away from it) carries the same information as one that raises it, and which one
     forms is the seed's coin; only the peak survives the sharp softmax and the score map
-    (docs/experiments/table2.md). The spread is floored at `std_floor` so that the prior stays
-    weak while the contrast is still noise."""
+    (docs/experiments/collapse.md, "A dip instead of a peak"). It fixes the sign, not what the
+    peak sits on. The spread is floored at `std_floor` so that the prior stays weak while the
+    contrast is still noise."""
     if weight <= 0:
         return torch.zeros(())
     return weight * torch.relu(-skewness(g, std_floor)).mean()
