@@ -132,7 +132,7 @@ def peak_up_penalty(g: torch.Tensor, weight: float, std_floor: float = 0.05) -> 
     return weight * torch.relu(-skewness(g, std_floor)).mean()
 
 
-def skewness(g: torch.Tensor, std_floor: float = 0.05) -> torch.Tensor:
+def skewness(g: torch.Tensor, std_floor: float) -> torch.Tensor:
     """Each map's skewness over its cells [N], its spread floored at `std_floor`."""
     v = g.float().flatten(1)
     d = v - v.mean(dim=1, keepdim=True)

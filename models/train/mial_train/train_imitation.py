@@ -294,16 +294,13 @@ def main(argv=None) -> int:
     def policy_f(step: int, f: torch.Tensor) -> torch.Tensor:
         # While the trunk is held, f is nearly constant and its weights would drift as a bias
         # would; the centre is 0 once standardised, so they get no gradient until they are zeroed.
-        if not a.zero_f_weights or step > a.policy_first + 1:
-            return f
-        if step == a.policy_first + 1:
-            with torch.no_grad():
-                policy.trunk[0].weight[:, :f.shape[1]].zero_()
-            return f
-        return torch.full_like(f, 0.5)
+        return torch.full_like(f, 0.5) if a.zero_f_weights and step <= a.policy_first else f
 
     def batch(step: int) -> Batch:
         localizer_schedule(loc, a, step)
+        if a.zero_f_weights and step == a.policy_first + 1:  # the release (policy_f)
+            with torch.no_grad():
+                policy.trunk[0].weight[:, :2].zero_()  # its first inputs are f (x, y)
         idx = torch.randint(0, len(x), (min(a.batch, len(x)),), generator=gen)
         xb, tb, cb, moved = x[idx], tgt[idx], c[idx], torch.zeros(len(idx), dtype=torch.bool)
         # A feature cell is 4 pixels: the Fig. 2 trunk pools twice.
