@@ -132,6 +132,18 @@ def peak_up_penalty(g: torch.Tensor, weight: float, std_floor: float = 0.05) -> 
     return weight * torch.relu(-skewness(g, std_floor)).mean()
 
 
+def level_cap_penalty(u: torch.Tensor, cap: float | None, weight: float) -> torch.Tensor:
+    """Holds the map's level down: weight * mean(relu(mean of u over the cells - cap)) on the
+    pre-tanh u. Why: the softmax is unchanged by adding a constant to its logits, so the action
+    loss barely sees where g's cells sit as a whole (only through the tanh's curvature); Adam
+    still takes lr-sized steps along that near-free direction, and once it carries the whole
+    map up to +1 the tanh flattens the peak and the score map takes f to the first rows
+    (docs/experiments/collapse.md, "The level nothing holds"). No position is used."""
+    if cap is None or weight <= 0:
+        return torch.zeros(())
+    return weight * torch.relu(u.float().flatten(1).mean(dim=1) - cap).mean()
+
+
 def skewness(g: torch.Tensor, std_floor: float) -> torch.Tensor:
     """Each map's skewness over its cells [N], its spread floored at `std_floor`."""
     v = g.float().flatten(1)

@@ -33,8 +33,8 @@ import torch.nn.functional as F
 from . import loop, recipe
 from .augment import occlude, shift_by_cells, shift_scene, shift_table
 from .bundle import read_trunk, write_bundle
-from .loop import (Batch, add_live_range_args, add_loop_args, entropy_floor_penalty, live_range_penalty,
-                   peak_up_penalty, skewness)
+from .loop import (Batch, add_live_range_args, add_loop_args, entropy_floor_penalty, level_cap_penalty,
+                   live_range_penalty, peak_up_penalty, skewness)
 from .model import HEAD_SIZES, Localizer, Policy, Regression, Trunk, Vision
 
 MEAN, STD = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
@@ -168,6 +168,12 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--peak-up", type=float, default=0.0,
                     help="weight of mean(relu(-skewness of g over the cells)): the map marks by a peak, "
                          "not a dip (0: off; beyond the paper, no position used)")
+    ap.add_argument("--level-cap", type=float, metavar="U",
+                    help="ceiling on each map's mean pre-tanh value (the map's level; e.g. 0: most cells "
+                         "below g = 0), penalised by --level-weight beyond it (off by default; beyond the "
+                         "paper, no position used)")
+    ap.add_argument("--level-weight", type=float, default=1.0,
+                    help="weight of mean(relu(mean of u over the cells - --level-cap))")
     ap.add_argument("--entropy-weight", type=float, default=1.0,
                     help="weight of mean(relu(floor - H)) on each sample's normalised softmax entropy H")
     ap.add_argument("--anneal-steps", type=int, default=0,
@@ -331,6 +337,7 @@ def main(argv=None) -> int:
         z = loc.logits(g.float()).flatten(1) * loc.temperature if loc is not None else None
         loss = loss + entropy_floor_penalty(z, a.entropy_floor, a.entropy_weight)
         loss = loss + peak_up_penalty(g, a.peak_up)
+        loss = loss + level_cap_penalty(u, a.level_cap, a.level_weight)
         f_err = float(((f.detach().float() - tb) ** 2).sum(dim=1).sqrt().mean())
         last.update(g=g.detach(), f_err=f_err, f_mean=f.detach().float().mean(0).tolist())
         return Batch(loss, g=g, logits=z, pre=u, log={"f_err": f_err, **f_corr(f.detach().float(), tb),
@@ -400,7 +407,7 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                 "shift_cells": a.shift_cells, "table_shift_cells": a.table_shift_cells,
                 "occlude": a.occlude,
                 "anneal_steps": a.anneal_steps, "score_warmup": a.score_warmup, "policy_first": a.policy_first, "trunk_warmup": a.trunk_warmup, "zero_f_weights": a.zero_f_weights,
-                "peak_up": a.peak_up,
+                "peak_up": a.peak_up, "level_cap": a.level_cap, "level_weight": a.level_weight,
                 "vision_from": recipe.relative(a.vision_from), "lr_policy_e2e": a.lr_policy_e2e, "kept_step": kept_step, "trained": True,
                 "seconds": round(time.time() - t0), "train_head_accuracy": fit, "policy_steps": a.policy_steps,
                 "policy_shift_mm": a.policy_shift,
