@@ -168,14 +168,14 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--peak-up", type=float, default=0.0,
                     help="weight of mean(relu(-skewness of g over the cells)): the map marks by a peak, "
                          "not a dip (0: off; beyond the paper, no position used)")
+    ap.add_argument("--entropy-weight", type=float, default=1.0,
+                    help="weight of mean(relu(floor - H)) on each sample's normalised softmax entropy H")
     ap.add_argument("--level-cap", type=float, metavar="U",
                     help="ceiling on each map's mean pre-tanh value (the map's level; e.g. 0: most cells "
                          "below g = 0), penalised by --level-weight beyond it (off by default; beyond the "
                          "paper, no position used)")
     ap.add_argument("--level-weight", type=float, default=1.0,
                     help="weight of mean(relu(mean of u over the cells - --level-cap))")
-    ap.add_argument("--entropy-weight", type=float, default=1.0,
-                    help="weight of mean(relu(floor - H)) on each sample's normalised softmax entropy H")
     ap.add_argument("--anneal-steps", type=int, default=0,
                     help="soften the score-map softmax at the start (its logits times --anneal-from, rising "
                          "linearly to 1 over this many steps; 0: off). Measured on reach from actions "
