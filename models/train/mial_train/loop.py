@@ -138,7 +138,10 @@ def level_cap_penalty(u: torch.Tensor, cap: float | None, weight: float) -> torc
     loss barely sees where g's cells sit as a whole (only through the tanh's curvature); Adam
     still takes lr-sized steps along that near-free direction, and once it carries the whole
     map up to +1 the tanh flattens the peak and the score map takes f to the first rows
-    (docs/experiments/collapse.md, "The level nothing holds"). No position is used."""
+    (docs/experiments/collapse.md, "The level nothing holds"). No position is used. What it
+    does not do: leave the peak alone. Its gradient on the last convolution's weights is the
+    cells' mean feature, which lowers the peak's cells most, so a cap the level reaches while
+    the contrast is forming can flatten the map (seed 1 at cap 0, same record)."""
     if cap is None or weight <= 0:
         return torch.zeros(())
     return weight * torch.relu(u.float().flatten(1).mean(dim=1) - cap).mean()
