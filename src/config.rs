@@ -232,6 +232,22 @@ pub struct ModelConfig {
     /// `[int8]` graph, refused at start-up if the bundle has none; docs/bundles.md "int8").
     #[serde(default)]
     pub precision: crate::bundle::Precision,
+    /// Draw each action from softmax(logits / T) instead of taking the most probable one;
+    /// default: the most probable (greedy). A greedy policy can lock into a cycle of 2-3
+    /// ticks where its own arm moves f; a draw breaks it (docs/experiments/table2.md).
+    pub temperature: Option<f32>,
+    /// Seed of the draw's generator (with `temperature`); default 0. A swapped-in model
+    /// starts its own generator from the same seed.
+    #[serde(default)]
+    pub sample_seed: u64,
+}
+
+impl ModelConfig {
+    /// The sampling rule of `temperature` and `sample_seed`; `None`: greedy.
+    #[cfg(feature = "inference")]
+    pub fn draw(&self) -> Option<crate::policy::Draw> {
+        self.temperature.map(|t| crate::policy::Draw::new(t, self.sample_seed).expect("validated: model.temperature"))
+    }
 }
 
 /// Clock kind.
@@ -541,6 +557,11 @@ impl Profile {
                 return Err(
                     self.invalid("model.order", format!("is `{o}`; allowed: raster, column-major, reverse-raster"))
                 );
+            }
+        }
+        if let Some(t) = self.model.temperature {
+            if !(t > 0.0 && t.is_finite()) {
+                return Err(self.invalid("model.temperature", format!("is {t}; must be a positive number")));
             }
         }
         if self.sim.home.iter().any(|v| !v.is_finite()) {

@@ -29,6 +29,32 @@ impl Sampling {
     }
 }
 
+/// A sampling rule as configured (`--temperature`, `model.temperature`): plain data, so it
+/// travels with an admission and a hot swap, each model starting its own generator from it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Draw {
+    /// Temperature (> 0, finite: [`Draw::new`] checks).
+    pub temperature: f32,
+    /// Seed of the generator.
+    pub seed: u64,
+}
+
+impl Draw {
+    /// A draw at `temperature`, or why not: it must be a positive, finite number.
+    pub fn new(temperature: f32, seed: u64) -> Result<Draw, String> {
+        if temperature > 0.0 && temperature.is_finite() {
+            Ok(Draw { temperature, seed })
+        } else {
+            Err(format!("is {temperature}; must be a positive number (a draw from softmax(logits / T))"))
+        }
+    }
+
+    /// A fresh generator for one model.
+    pub fn sampling(self) -> Sampling {
+        Sampling::temperature(self.temperature, self.seed)
+    }
+}
+
 /// One head's outcome.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HeadOutcome {

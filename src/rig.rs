@@ -142,11 +142,8 @@ impl Rig {
         // The same checks a hot swap makes (golden parity with every value finite, the
         // camera's frames through the crop and resize rule), before anything moves.
         let order = profile.model.order.as_deref().map(|o| Order::from_name(o).expect("validated"));
-        let (_, brain) = admit(
-            &bundle_dir,
-            &Want::start((cam.width, cam.height), order, profile.model.precision),
-            Kernel::detect()?,
-        )?;
+        let want = Want::start((cam.width, cam.height), order, profile.model.precision).drawn(profile.model.draw());
+        let (_, brain) = admit(&bundle_dir, &want, Kernel::detect()?)?;
 
         let view = View::default();
         let (arm, sim) = open_arm(profile, view)?;

@@ -22,6 +22,7 @@ use crate::golden::{check_bundle, ParityError};
 use crate::localize::{Kernel, Order};
 use crate::pipeline::brain::{EngineBrain, HeadsMismatch};
 use crate::pipeline::Brain;
+use crate::policy::Draw;
 
 impl SwapError {
     /// The refusal a parity run amounts to, if it fails (no cases count as a failure).
@@ -57,12 +58,27 @@ pub struct Contract {
     pub order: Option<Order>,
     /// The vision graph the profile runs (`model.precision`): a replacement must have it.
     pub precision: Precision,
+    /// The profile's sampling rule (`model.temperature`), given to the new model too;
+    /// `None`: the most probable action.
+    pub draw: Option<Draw>,
 }
 
 impl Contract {
-    /// The contract of a running bundle fed `frame`-sized images.
+    /// The contract of a running bundle fed `frame`-sized images, greedy (see [`Contract::drawn`]).
     pub fn of(manifest: &Manifest, frame: (usize, usize), order: Option<Order>, precision: Precision) -> Contract {
-        Contract { frame, heads: manifest.heads.clone(), state_layout: manifest.state_layout.clone(), order, precision }
+        Contract {
+            frame,
+            heads: manifest.heads.clone(),
+            state_layout: manifest.state_layout.clone(),
+            order,
+            precision,
+            draw: None,
+        }
+    }
+
+    /// The same contract with a replacement sampling as `draw` does.
+    pub fn drawn(self, draw: Option<Draw>) -> Contract {
+        Contract { draw, ..self }
     }
 }
 
@@ -129,8 +145,13 @@ pub use crate::pipeline::Prepared;
 /// Opens, checks and warms up the bundle in `dir` against `contract`.
 pub fn prepare(dir: &Path, contract: &Contract, kernel: Kernel, requested_at: Instant) -> Result<Prepared, SwapError> {
     let expect = Expect { heads: &contract.heads, state_layout: &contract.state_layout };
-    let want =
-        Want { frame: contract.frame, order: contract.order, precision: contract.precision, expect: Some(expect) };
+    let want = Want {
+        frame: contract.frame,
+        order: contract.order,
+        precision: contract.precision,
+        expect: Some(expect),
+        draw: contract.draw,
+    };
     let (name, brain) = admit(dir, &want, kernel)?;
     Ok(Prepared { brain: Box::new(brain), name, requested_at })
 }
@@ -155,12 +176,19 @@ pub struct Want<'a> {
     pub precision: Precision,
     /// For a swap: the running model's action space and state layout.
     pub expect: Option<Expect<'a>>,
+    /// How its actions are drawn; `None`: the most probable one.
+    pub draw: Option<Draw>,
 }
 
 impl Want<'_> {
     /// A start-up admission: no running model to match.
     pub fn start(frame: (usize, usize), order: Option<Order>, precision: Precision) -> Want<'static> {
-        Want { frame, order, precision, expect: None }
+        Want { frame, order, precision, expect: None, draw: None }
+    }
+
+    /// The same admission with actions drawn as `draw` says (default: greedy).
+    pub fn drawn(self, draw: Option<Draw>) -> Self {
+        Want { draw, ..self }
     }
 }
 
@@ -172,7 +200,7 @@ impl Want<'_> {
 /// [`crate::golden::INT8_TOLERANCE`] of onnxruntime's int8 outputs) with every value finite,
 /// and one warm-up step at the camera's size. Returns the bundle's name and the model.
 pub fn admit(dir: &Path, want: &Want<'_>, kernel: Kernel) -> Result<(String, EngineBrain), SwapError> {
-    let Want { frame, order, precision, expect } = *want;
+    let Want { frame, order, precision, expect, draw } = *want;
     let bundle = Bundle::open_with(dir, precision)?;
     let m = &bundle.manifest;
     if let Some(expect) = expect {
@@ -202,6 +230,11 @@ pub fn admit(dir: &Path, want: &Want<'_>, kernel: Kernel) -> Result<(String, Eng
     let mut brain = EngineBrain::new(engine)?;
     // One step at the camera's size, so the first tick runs warm.
     let _ = brain.decide(&crate::capture::Frame::new(fw, fh), &vec![0.0; state_len]);
+    // Parity and the warm-up ran greedy; the generator starts here, so the first tick's
+    // draw is the seed's first.
+    if let (Some(draw), Some(policy)) = (draw, brain.engine_mut().policy_mut()) {
+        policy.set_sampling(draw.sampling());
+    }
     Ok((name, brain))
 }
 

@@ -49,6 +49,8 @@ fn bad_values_name_the_key_and_the_allowed_values() {
         (edited("source = \"sim\"", "source = \"recorded\""), vec!["camera.path", "required"]),
         (edited("state_scale = 0.1", "state_scale = 0.1\norder = \"spiral\""), vec!["model.order", "column-major"]),
         (edited("port = \"sim\"", "port = \"/dev/ttyUSB0\""), vec!["camera.source", "simulated arm"]),
+        (edited("state_scale = 0.1", "state_scale = 0.1\ntemperature = 0.0"), vec!["model.temperature", "positive"]),
+        (edited("state_scale = 0.1", "state_scale = 0.1\ntemperature = nan"), vec!["model.temperature", "positive"]),
     ];
     for (text, needles) in cases {
         let e = error_of(&text);

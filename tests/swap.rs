@@ -134,3 +134,40 @@ fn the_watcher_refuses_a_broken_change_and_swaps_in_the_repaired_bundle() {
     assert_eq!(p.name, Bundle::open(&s.dir).unwrap().manifest.name);
     assert!(log_rx.recv_timeout(Duration::from_secs(1)).unwrap().starts_with("swap: "));
 }
+
+#[test]
+fn a_swapped_in_model_draws_as_the_profile_says_and_repeats_with_its_seed() {
+    // The parity bundle's policy is untrained, its heads' probabilities spread: over 40 steps
+    // on one frame, greedy gives one command and a draw at T = 1 several.
+    let frame = mial::capture::Frame::new(48, 32);
+    let commands = |contract: &Contract| -> Vec<([i32; 3], mial::robot::Gripper)> {
+        let mut p = prepare(&model("parity-score"), contract, kernel(), Instant::now()).unwrap();
+        (0..40)
+            .map(|_| {
+                let d = p.brain.decide(&frame, &[0.0; 4]).unwrap();
+                (d.steps, d.gripper)
+            })
+            .collect()
+    };
+    let distinct = |c: &[([i32; 3], mial::robot::Gripper)]| {
+        let mut v = c.to_vec();
+        v.sort_by_key(|(s, g)| (*s, *g as u8));
+        v.dedup();
+        v.len()
+    };
+    let greedy = commands(&contract());
+    assert_eq!(distinct(&greedy), 1, "{greedy:?}");
+    let draw = mial::policy::Draw::new(1.0, 7).unwrap();
+    let drawn = commands(&contract().drawn(Some(draw)));
+    assert!(distinct(&drawn) >= 3, "{drawn:?}");
+    assert_eq!(drawn, commands(&contract().drawn(Some(draw))), "the same seed draws the same commands");
+    assert_ne!(drawn, commands(&contract().drawn(Some(mial::policy::Draw::new(1.0, 8).unwrap()))));
+}
+
+#[test]
+fn a_temperature_that_is_not_a_positive_number_is_refused() {
+    for t in [0.0, -1.0, f32::NAN, f32::INFINITY] {
+        let why = mial::policy::Draw::new(t, 0).unwrap_err();
+        assert!(why.contains("positive"), "{t}: {why}");
+    }
+}

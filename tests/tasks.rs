@@ -232,6 +232,7 @@ fn rollout_opts(task: Task, bundle: &str, episodes: usize, order: Option<Order>)
         record_frames: None,
         arm: SimArm::Magician,
         precision: mial::bundle::Precision::F32,
+        temperature: None,
         rerun: None,
     }
 }
@@ -435,4 +436,26 @@ fn a_rollout_recording_opens_in_rerun_with_every_stream() {
     let out =
         std::process::Command::new(python).arg(script).arg(&rrd).arg(summary.logged.to_string()).output().unwrap();
     assert!(out.status.success(), "{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+}
+
+#[test]
+fn a_sampled_rollout_repeats_with_its_seed_and_refuses_a_bad_temperature() {
+    // The parity bundle's untrained heads are spread: a draw takes another path than greedy.
+    let film = |temperature: Option<f32>| -> String {
+        let dir = tempfile::tempdir().unwrap();
+        let opts = RolloutOptions {
+            record_frames: Some(dir.path().to_path_buf()),
+            temperature,
+            ..rollout_opts(Task::Reach, "parity-score", 1, None)
+        };
+        let report = rollout::run(&opts, &mial::progress::Progress::hidden()).unwrap();
+        assert_eq!(report.temperature, temperature);
+        std::fs::read_to_string(dir.path().join("reach-seed-1000/ticks.csv")).unwrap()
+    };
+    let drawn = film(Some(1.0));
+    assert_eq!(drawn, film(Some(1.0)), "the layout seed seeds the draw");
+    assert_ne!(drawn, film(None));
+    let opts = RolloutOptions { temperature: Some(0.0), ..rollout_opts(Task::Reach, "parity-score", 1, None) };
+    let e = rollout::run(&opts, &mial::progress::Progress::hidden()).unwrap_err();
+    assert!(e.to_string().starts_with("--temperature"), "{e}");
 }

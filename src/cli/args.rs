@@ -303,6 +303,11 @@ pub enum EvalCommand {
         /// its own golden parity first).
         #[arg(long, default_value = "f32", value_parser = parse_precision)]
         precision: Precision,
+        /// Draw each action from softmax(logits / T) instead of taking the most probable one
+        /// (paper eq. 1 is a distribution). A greedy policy can lock into a 2-3 tick cycle
+        /// when its own arm moves f; a draw breaks it. Seeded by --seed: reruns repeat.
+        #[arg(long, value_name = "T")]
+        temperature: Option<f32>,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,

@@ -70,6 +70,7 @@ pub fn run(args: Args, out: &mut impl Write) -> Result<(), CliError> {
             record_frames,
             arm,
             precision,
+            temperature,
             json,
             rerun,
             rerun_connect,
@@ -84,6 +85,7 @@ pub fn run(args: Args, out: &mut impl Write) -> Result<(), CliError> {
                 record_frames,
                 arm,
                 precision,
+                temperature,
                 rerun,
             };
             super::rollout::command(&opts, json, out)

@@ -16,6 +16,7 @@ use crate::engine::StepError;
 use crate::localize::{Kernel, Order};
 use crate::pipeline::watch::{RerunSummary, RerunTarget, Tap};
 use crate::pipeline::{Brain, Decision, EngineBrain, SharedBrain};
+use crate::policy::Draw;
 use crate::progress::Progress;
 use crate::robot::Gripper;
 use crate::sim::episode::{self, EpisodeOutcome, EpisodeSpec};
@@ -42,6 +43,8 @@ pub struct RolloutOptions {
     pub arm: crate::sim::arms::SimArm,
     /// Which vision graph runs (`--precision`).
     pub precision: Precision,
+    /// Sampling temperature of the action heads (`--temperature`); greedy when absent.
+    pub temperature: Option<f32>,
     /// A Rerun recording of every episode (`--rerun`, `--rerun-connect`).
     pub rerun: Option<RerunTarget>,
 }
@@ -57,6 +60,8 @@ pub struct RolloutReport {
     pub episodes: usize,
     /// The vision graph that ran.
     pub precision: Precision,
+    /// Sampling temperature (absent: greedy).
+    pub temperature: Option<f32>,
     /// Seed of the first layout.
     pub seed: u64,
     /// Preference order naming the target.
@@ -185,7 +190,13 @@ pub fn run(opts: &RolloutOptions, progress: &Progress) -> Result<RolloutReport, 
     }
     // Opened once and held to the checks a deployed model passes (golden parity, finite
     // outputs); every episode runs the same model.
-    let (_, brain) = crate::swap::admit(&opts.bundle, &Want::start((w, h), opts.order, opts.precision), kernel)?;
+    let draw = match opts.temperature {
+        None => None,
+        // One generator over all episodes in order, seeded by the first layout: a rerun repeats.
+        Some(t) => Some(Draw::new(t, opts.seed).map_err(|why| CliError::Usage { flag: "--temperature", why })?),
+    };
+    let want = Want::start((w, h), opts.order, opts.precision).drawn(draw);
+    let (_, brain) = crate::swap::admit(&opts.bundle, &want, kernel)?;
     let film = Arc::new(Mutex::new(Vec::new()));
     let (tap, rerun) = super::rerun::start(opts.rerun.as_ref(), "rollout")?.unzip();
     let counts = tap.as_ref().map(Tap::count_tap);
@@ -254,6 +265,7 @@ fn summarise(opts: &RolloutOptions, order: Order, outcomes: Vec<EpisodeOutcome>)
         bundle: opts.bundle.display().to_string(),
         episodes: outcomes.len(),
         precision: opts.precision,
+        temperature: opts.temperature,
         seed: opts.seed,
         order: order.name(),
         success_rate: wins.len() as f64 / n,

@@ -74,7 +74,8 @@ pub fn run(opts: &RunOptions, out: &mut impl Write) -> Result<(), CliError> {
     let counts = tap.as_ref().map(crate::pipeline::watch::Tap::count_tap);
     let tap = tap.map(|t| Arc::new(std::sync::Mutex::new(t)));
     let order = profile.model.order.as_deref().and_then(crate::localize::Order::from_name);
-    let contract = crate::swap::Contract::of(rig.brain.engine_mut().manifest(), (w, h), order, profile.model.precision);
+    let contract = crate::swap::Contract::of(rig.brain.engine_mut().manifest(), (w, h), order, profile.model.precision)
+        .drawn(profile.model.draw());
     let profile_path = path.clone();
     // SIGHUP re-reads the profile, so a new `model.bundle` path takes effect.
     let bundle_source: crate::swap::BundleSource = Box::new(move || {
