@@ -233,6 +233,7 @@ fn rollout_opts(task: Task, bundle: &str, episodes: usize, order: Option<Order>)
         arm: SimArm::Magician,
         precision: mial::bundle::Precision::F32,
         temperature: None,
+        sample_seed: None,
         rerun: None,
     }
 }
@@ -441,20 +442,23 @@ fn a_rollout_recording_opens_in_rerun_with_every_stream() {
 #[test]
 fn a_sampled_rollout_repeats_with_its_seed_and_refuses_a_bad_temperature() {
     // The parity bundle's untrained heads are spread: a draw takes another path than greedy.
-    let film = |temperature: Option<f32>| -> String {
+    let film = |temperature: Option<f32>, sample_seed: Option<u64>| -> String {
         let dir = tempfile::tempdir().unwrap();
         let opts = RolloutOptions {
             record_frames: Some(dir.path().to_path_buf()),
             temperature,
+            sample_seed,
             ..rollout_opts(Task::Reach, "parity-score", 1, None)
         };
         let report = rollout::run(&opts, &mial::progress::Progress::hidden()).unwrap();
         assert_eq!(report.temperature, temperature);
+        assert_eq!(report.sample_seed, temperature.map(|_| sample_seed.unwrap_or(1000)));
         std::fs::read_to_string(dir.path().join("reach-seed-1000/ticks.csv")).unwrap()
     };
-    let drawn = film(Some(1.0));
-    assert_eq!(drawn, film(Some(1.0)), "the layout seed seeds the draw");
-    assert_ne!(drawn, film(None));
+    let drawn = film(Some(1.0), None);
+    assert_eq!(drawn, film(Some(1.0), Some(1000)), "the layout seed seeds the draw");
+    assert_ne!(drawn, film(None, None));
+    assert_ne!(drawn, film(Some(1.0), Some(1)), "another sample seed draws again on the same layout");
     let opts = RolloutOptions { temperature: Some(0.0), ..rollout_opts(Task::Reach, "parity-score", 1, None) };
     let e = rollout::run(&opts, &mial::progress::Progress::hidden()).unwrap_err();
     assert!(e.to_string().starts_with("--temperature"), "{e}");

@@ -305,9 +305,13 @@ pub enum EvalCommand {
         precision: Precision,
         /// Draw each action from softmax(logits / T) instead of taking the most probable one
         /// (paper eq. 1 is a distribution). A greedy policy can lock into a 2-3 tick cycle
-        /// when its own arm moves f; a draw breaks it. Seeded by --seed: reruns repeat.
+        /// when its own arm moves f; a draw breaks it. Reruns repeat (see --sample-seed).
         #[arg(long, value_name = "T")]
         temperature: Option<f32>,
+        /// Seed of the --temperature draw, one generator over the episodes in order; default:
+        /// --seed. Another value draws again on the same layouts.
+        #[arg(long, value_name = "S", requires = "temperature")]
+        sample_seed: Option<u64>,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,

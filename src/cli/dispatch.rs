@@ -71,6 +71,7 @@ pub fn run(args: Args, out: &mut impl Write) -> Result<(), CliError> {
             arm,
             precision,
             temperature,
+            sample_seed,
             json,
             rerun,
             rerun_connect,
@@ -86,6 +87,7 @@ pub fn run(args: Args, out: &mut impl Write) -> Result<(), CliError> {
                 arm,
                 precision,
                 temperature,
+                sample_seed,
                 rerun,
             };
             super::rollout::command(&opts, json, out)

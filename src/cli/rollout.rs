@@ -45,6 +45,8 @@ pub struct RolloutOptions {
     pub precision: Precision,
     /// Sampling temperature of the action heads (`--temperature`); greedy when absent.
     pub temperature: Option<f32>,
+    /// Seed of the draw (`--sample-seed`); default: `seed`.
+    pub sample_seed: Option<u64>,
     /// A Rerun recording of every episode (`--rerun`, `--rerun-connect`).
     pub rerun: Option<RerunTarget>,
 }
@@ -62,6 +64,8 @@ pub struct RolloutReport {
     pub precision: Precision,
     /// Sampling temperature (absent: greedy).
     pub temperature: Option<f32>,
+    /// Seed of the draw (with a temperature).
+    pub sample_seed: Option<u64>,
     /// Seed of the first layout.
     pub seed: u64,
     /// Preference order naming the target.
@@ -192,8 +196,11 @@ pub fn run(opts: &RolloutOptions, progress: &Progress) -> Result<RolloutReport, 
     // outputs); every episode runs the same model.
     let draw = match opts.temperature {
         None => None,
-        // One generator over all episodes in order, seeded by the first layout: a rerun repeats.
-        Some(t) => Some(Draw::new(t, opts.seed).map_err(|why| CliError::Usage { flag: "--temperature", why })?),
+        // One generator over all episodes in order: a rerun repeats.
+        Some(t) => Some(
+            Draw::new(t, opts.sample_seed.unwrap_or(opts.seed))
+                .map_err(|why| CliError::Usage { flag: "--temperature", why })?,
+        ),
     };
     let want = Want::start((w, h), opts.order, opts.precision).drawn(draw);
     let (_, brain) = crate::swap::admit(&opts.bundle, &want, kernel)?;
@@ -266,6 +273,7 @@ fn summarise(opts: &RolloutOptions, order: Order, outcomes: Vec<EpisodeOutcome>)
         episodes: outcomes.len(),
         precision: opts.precision,
         temperature: opts.temperature,
+        sample_seed: opts.temperature.map(|_| opts.sample_seed.unwrap_or(opts.seed)),
         seed: opts.seed,
         order: order.name(),
         success_rate: wins.len() as f64 / n,
