@@ -11,7 +11,8 @@ pub use crate::bundle::{MAX_CLASSES, MAX_HEADS};
 /// How an action is drawn from a head's distribution.
 #[derive(Debug, Clone)]
 pub enum Sampling {
-    /// The most probable class (the default: deterministic, what the paper evaluates).
+    /// The most probable class (the default: deterministic; the paper does not say which it
+    /// evaluated, and eq. 1 is a distribution: see [`Draw`]).
     Greedy,
     /// A draw from `softmax(logits / temperature)` with a seeded generator.
     Temperature {
