@@ -244,9 +244,35 @@ pub struct ModelConfig {
 
 impl ModelConfig {
     /// The sampling rule of `temperature` and `sample_seed`; `None`: greedy.
+    pub fn draw(&self) -> Option<Draw> {
+        self.temperature.map(|t| Draw::new(t, self.sample_seed).expect("validated: model.temperature"))
+    }
+}
+
+/// A sampling rule as configured (`--temperature`, `model.temperature`): plain data, so it
+/// travels with an admission and a hot swap, each model starting its own generator from it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Draw {
+    /// Temperature (> 0, finite: [`Draw::new`] checks).
+    pub temperature: f32,
+    /// Seed of the generator.
+    pub seed: u64,
+}
+
+impl Draw {
+    /// A draw at `temperature`, or why not: it must be a positive, finite number.
+    pub fn new(temperature: f32, seed: u64) -> Result<Draw, String> {
+        if temperature > 0.0 && temperature.is_finite() {
+            Ok(Draw { temperature, seed })
+        } else {
+            Err(format!("is {temperature}; must be a positive number (a draw from softmax(logits / T))"))
+        }
+    }
+
+    /// A fresh generator for one model.
     #[cfg(feature = "inference")]
-    pub fn draw(&self) -> Option<crate::policy::Draw> {
-        self.temperature.map(|t| crate::policy::Draw::new(t, self.sample_seed).expect("validated: model.temperature"))
+    pub fn sampling(self) -> crate::policy::Sampling {
+        crate::policy::Sampling::temperature(self.temperature, self.seed)
     }
 }
 
@@ -560,9 +586,7 @@ impl Profile {
             }
         }
         if let Some(t) = self.model.temperature {
-            if !(t > 0.0 && t.is_finite()) {
-                return Err(self.invalid("model.temperature", format!("is {t}; must be a positive number")));
-            }
+            Draw::new(t, self.model.sample_seed).map_err(|why| self.invalid("model.temperature", why))?;
         }
         if self.sim.home.iter().any(|v| !v.is_finite()) {
             return Err(self.invalid("sim.home", "must be finite"));

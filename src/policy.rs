@@ -7,6 +7,7 @@ use crate::bundle::HeadSpec;
 use crate::graph::Graph;
 
 pub use crate::bundle::{MAX_CLASSES, MAX_HEADS};
+pub use crate::config::Draw;
 
 /// How an action is drawn from a head's distribution.
 #[derive(Debug, Clone)]
@@ -27,32 +28,6 @@ impl Sampling {
     /// Temperature sampling seeded with `seed`.
     pub fn temperature(temperature: f32, seed: u64) -> Sampling {
         Sampling::Temperature { temperature, rng: fastrand::Rng::with_seed(seed) }
-    }
-}
-
-/// A sampling rule as configured (`--temperature`, `model.temperature`): plain data, so it
-/// travels with an admission and a hot swap, each model starting its own generator from it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Draw {
-    /// Temperature (> 0, finite: [`Draw::new`] checks).
-    pub temperature: f32,
-    /// Seed of the generator.
-    pub seed: u64,
-}
-
-impl Draw {
-    /// A draw at `temperature`, or why not: it must be a positive, finite number.
-    pub fn new(temperature: f32, seed: u64) -> Result<Draw, String> {
-        if temperature > 0.0 && temperature.is_finite() {
-            Ok(Draw { temperature, seed })
-        } else {
-            Err(format!("is {temperature}; must be a positive number (a draw from softmax(logits / T))"))
-        }
-    }
-
-    /// A fresh generator for one model.
-    pub fn sampling(self) -> Sampling {
-        Sampling::temperature(self.temperature, self.seed)
     }
 }
 

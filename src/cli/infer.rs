@@ -8,7 +8,7 @@ use crate::bundle::Bundle;
 use crate::engine::Engine;
 use crate::heatmap;
 use crate::localize::{Kernel, Order};
-use crate::policy::Sampling;
+use crate::policy::{Draw, Sampling};
 
 /// Options of `mial infer`.
 #[derive(Debug, Clone, Default)]
@@ -45,8 +45,7 @@ pub fn run(dir: &Path, image: &Path, opts: &InferOptions, out: &mut impl Write) 
         });
     }
     let sampling = match opts.temperature {
-        Some(t) if t > 0.0 && t.is_finite() => Sampling::temperature(t, opts.seed),
-        Some(t) => return Err(CliError::Usage { flag: "--temperature", why: format!("{t} is not a positive number") }),
+        Some(t) => Draw::new(t, opts.seed).map_err(|why| CliError::Usage { flag: "--temperature", why })?.sampling(),
         None => Sampling::Greedy,
     };
     let mut engine = Engine::new(bundle, kernel, sampling);
