@@ -253,10 +253,9 @@ impl ModelConfig {
 /// travels with an admission and a hot swap, each model starting its own generator from it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Draw {
-    /// Temperature (> 0, finite: [`Draw::new`] checks).
-    pub temperature: f32,
-    /// Seed of the generator.
-    pub seed: u64,
+    // Private: only [`Draw::new`] makes one, so a temperature is always positive and finite.
+    temperature: f32,
+    seed: u64,
 }
 
 impl Draw {
@@ -267,6 +266,16 @@ impl Draw {
         } else {
             Err(format!("is {temperature}; must be a positive number (a draw from softmax(logits / T))"))
         }
+    }
+
+    /// The temperature (positive, finite).
+    pub fn temperature(self) -> f32 {
+        self.temperature
+    }
+
+    /// The generator's seed.
+    pub fn seed(self) -> u64 {
+        self.seed
     }
 
     /// A fresh generator for one model.

@@ -51,6 +51,13 @@ pub struct RolloutOptions {
     pub rerun: Option<RerunTarget>,
 }
 
+impl RolloutOptions {
+    /// The seed the draw uses: `--sample-seed`, else `--seed`; `None` when greedy.
+    fn draw_seed(&self) -> Option<u64> {
+        self.temperature.map(|_| self.sample_seed.unwrap_or(self.seed))
+    }
+}
+
 /// What the rollouts measured.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct RolloutReport {
@@ -194,13 +201,12 @@ pub fn run(opts: &RolloutOptions, progress: &Progress) -> Result<RolloutReport, 
     }
     // Opened once and held to the checks a deployed model passes (golden parity, finite
     // outputs); every episode runs the same model.
-    let draw = match opts.temperature {
-        None => None,
+    let draw = match (opts.temperature, opts.draw_seed()) {
         // One generator over all episodes in order: a rerun repeats.
-        Some(t) => Some(
-            Draw::new(t, opts.sample_seed.unwrap_or(opts.seed))
-                .map_err(|why| CliError::Usage { flag: "--temperature", why })?,
-        ),
+        (Some(t), Some(seed)) => {
+            Some(Draw::new(t, seed).map_err(|why| CliError::Usage { flag: "--temperature", why })?)
+        }
+        _ => None,
     };
     let want = Want::start((w, h), opts.order, opts.precision).drawn(draw);
     let (_, brain) = crate::swap::admit(&opts.bundle, &want, kernel)?;
@@ -273,7 +279,7 @@ fn summarise(opts: &RolloutOptions, order: Order, outcomes: Vec<EpisodeOutcome>)
         episodes: outcomes.len(),
         precision: opts.precision,
         temperature: opts.temperature,
-        sample_seed: opts.temperature.map(|_| opts.sample_seed.unwrap_or(opts.seed)),
+        sample_seed: opts.draw_seed(),
         seed: opts.seed,
         order: order.name(),
         success_rate: wins.len() as f64 / n,
