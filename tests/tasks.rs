@@ -15,7 +15,7 @@ use mial::localize::Order;
 use mial::robot::Gripper;
 use mial::sim::arms::SimArm;
 use mial::sim::episode::{self, EpisodeSpec, ExpertBrain};
-use mial::sim::task::{cell, target_index, Task};
+use mial::sim::task::{cell, target_index, Task, REACH_DESCEND_MM};
 use mial::sim::{Object, ObjectKind, World};
 
 const GRID: (usize, usize) = (24, 24);
@@ -113,7 +113,9 @@ fn success_criteria_follow_the_paper() {
 fn the_expert_does_every_task_through_the_loop_and_the_serial_link() {
     let profile = profile();
     let never = AtomicBool::new(false);
-    for task in [Task::Reach, Task::Push, Task::PickPlace] {
+    // Reach twice: starting down within 15 mm (the default) and only once centred (0).
+    let runs = [(Task::Reach, REACH_DESCEND_MM), (Task::Reach, 0.0), (Task::Push, 0.0), (Task::PickPlace, 0.0)];
+    for (task, descend_within_mm) in runs {
         for seed in 100..103 {
             let spec = EpisodeSpec::new(task, seed, (96, 96), GRID);
             let step_mm = profile.safety.step_mm;
@@ -121,11 +123,11 @@ fn the_expert_does_every_task_through_the_loop_and_the_serial_link() {
                 &profile,
                 &spec,
                 Arc::new(FastClock::new()),
-                |world, target| Box::new(ExpertBrain { task, world, target, step_mm }),
+                |world, target| Box::new(ExpertBrain { task, world, target, step_mm, descend_within_mm }),
                 &never,
             )
             .unwrap();
-            assert!(out.success, "{task:?} seed {seed}: {out:?}");
+            assert!(out.success, "{task:?} seed {seed} descent {descend_within_mm}: {out:?}");
             assert_eq!(out.shortfall_mm, 0.0, "{task:?} seed {seed}");
             assert_eq!((out.misses, out.outside_box), (0, 0), "{task:?} seed {seed}");
             assert_eq!(out.engaged, out.target, "{task:?} seed {seed}: went for the named instance");
@@ -211,6 +213,7 @@ fn record_expert(
         teleop: false,
         camera,
         noise,
+        descend_within_mm: REACH_DESCEND_MM,
         append: false,
         arm: SimArm::Magician,
         rerun: None,
@@ -295,7 +298,8 @@ fn noisy_demonstrations_send_perturbed_steps_and_label_what_the_expert_wanted() 
     assert_eq!(report.episodes, 3, "the expert recovers from the noise");
     assert_eq!(meta["noise"], 0.3);
     let view = |k: &str| meta["view_mm"][k].as_f64().unwrap() as f32;
-    let (mut perturbed, mut ticks, mut climbs) = (0, 0, 0);
+    assert_eq!(meta["descend_within_mm"], 15.0);
+    let (mut perturbed, mut ticks, mut climbs, mut descents_correcting) = (0, 0, 0, 0);
     for ep in 0..3 {
         let ep = dir.path().join(format!("ep-{ep:03}"));
         let read = |f: &str| npyz::NpyFile::new(std::fs::File::open(ep.join(f)).unwrap()).unwrap();
@@ -311,7 +315,8 @@ fn noisy_demonstrations_send_perturbed_steps_and_label_what_the_expert_wanted() 
             assert_eq!((a[2], a[3]), (e[2], e[3]), "only dx, dy are perturbed");
             // The label is the reach expert's rule, from the target's table position (unit
             // image coordinates -> mm through the view) and the tip: toward it, 5 mm dead band;
-            // but a tip the noise caught below travel height (60 mm) off the goal climbs first.
+            // down to 20 mm once within 15 mm on both axes, else at travel height (60 mm), and
+            // a tip the noise caught below travel height outside those 15 mm climbs first.
             let (u, v) = (targets[2 * i], targets[2 * i + 1]);
             let goal = [
                 view("x_far") + v * (view("x_near") - view("x_far")),
@@ -321,10 +326,13 @@ fn noisy_demonstrations_send_perturbed_steps_and_label_what_the_expert_wanted() 
                 let d = goal[k] - s[k] * 10.0;
                 (d > 5.0) as i64 - (d < -5.0) as i64
             };
-            let off = toward(0) != 0 || toward(1) != 0;
-            let want = if off && s[2] * 10.0 < 55.0 { [0, 0, 1] } else { [toward(0), toward(1), a[2]] };
+            let above = (0..2).all(|k| (goal[k] - s[k] * 10.0).abs() <= 15.0);
+            let z_goal = if above { 20.0 } else { 60.0 };
+            let dz = |z: f32| (z_goal - z > 5.0) as i64 - (z_goal - z < -5.0) as i64;
+            let want = if !above && s[2] * 10.0 < 55.0 { [0, 0, 1] } else { [toward(0), toward(1), dz(s[2] * 10.0)] };
             assert_eq!(&a[..3], &want, "tick {i}: goal {goal:?}, tip {s:?}");
             climbs += usize::from(want == [0, 0, 1]);
+            descents_correcting += usize::from(want[2] == -1 && want[..2] != [0, 0]);
             // What was sent is what moved the arm.
             if i + 1 < t {
                 for k in 0..3 {
@@ -336,6 +344,7 @@ fn noisy_demonstrations_send_perturbed_steps_and_label_what_the_expert_wanted() 
     // 30 % of ticks draw a random (dx, dy), 8 in 9 of which differ from the expert's.
     assert!(perturbed * 10 > ticks, "{perturbed} of {ticks} ticks perturbed");
     assert!(climbs > 0, "no tick shows a recovery");
+    assert!(descents_correcting > 0, "no tick goes down while still centring");
 }
 
 #[test]
@@ -349,6 +358,7 @@ fn a_recording_is_never_mixed_refused_unless_appending_and_append_continues_it()
         teleop: false,
         camera,
         noise: 0.0,
+        descend_within_mm: REACH_DESCEND_MM,
         append,
         arm: SimArm::Magician,
         rerun: None,
@@ -399,7 +409,7 @@ fn the_expert_does_every_task_on_the_simulated_motomini_over_hses() {
             &profile,
             &spec,
             Arc::new(FastClock::new()),
-            |world, target| Box::new(ExpertBrain { task, world, target, step_mm }),
+            |world, target| Box::new(ExpertBrain { task, world, target, step_mm, descend_within_mm: REACH_DESCEND_MM }),
             &AtomicBool::new(false),
         )
         .unwrap();

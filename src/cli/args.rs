@@ -185,8 +185,13 @@ pub enum Command {
         /// the tip is clear of the objects (25 mm up). 0 to 1.
         #[arg(long, default_value_t = 0.0, value_parser = parse_probability)]
         noise: f64,
+        /// Reach: the expert starts down once the tip is this close to the target on both
+        /// table axes, in mm, still correcting on the way down (as a person at the keys does;
+        /// the task asks for 2 cm). 5 or less: only once centred to half a 10 mm step. 0 to 20.
+        #[arg(long, value_name = "MM", default_value_t = crate::sim::task::REACH_DESCEND_MM, value_parser = parse_descent)]
+        descend_within: f32,
         /// Add episodes to the recording already in --out (numbering continues; its task,
-        /// camera, rate, step and noise must match, and --seed must not repeat its layouts).
+        /// camera, rate, step, noise and descent must match, and --seed must not repeat its layouts).
         /// Without it a non-empty --out is refused.
         #[arg(long)]
         append: bool,
@@ -360,6 +365,15 @@ pub fn parse_probability(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
         Ok(p) if (0.0..=1.0).contains(&p) => Ok(p),
         _ => Err(format!("`{s}`: expected a probability from 0 to 1, e.g. 0.2")),
+    }
+}
+
+/// `--descend-within`: mm in [0, 20] (beyond the reach tolerance the expert would start down
+/// where reaching straight down cannot succeed).
+pub fn parse_descent(s: &str) -> Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(mm) if (0.0..=crate::sim::task::REACH_TOLERANCE_MM).contains(&mm) => Ok(mm),
+        _ => Err(format!("`{s}`: expected a distance in mm from 0 to 20, e.g. 15")),
     }
 }
 

@@ -45,7 +45,20 @@ pub fn run(args: Args, out: &mut impl Write) -> Result<(), CliError> {
             let split = if split == "train" { Split::Train } else { Split::Test };
             super::synth::command(&super::synth::SynthOptions { split, n, seed, out: &dir, size, png }, out)
         }
-        Command::Record { task, episodes, seed, out: dir, teleop, size, noise, append, arm, rerun, rerun_connect } => {
+        Command::Record {
+            task,
+            episodes,
+            seed,
+            out: dir,
+            teleop,
+            size,
+            noise,
+            descend_within,
+            append,
+            arm,
+            rerun,
+            rerun_connect,
+        } => {
             let rerun = super::rerun::target(rerun, rerun_connect);
             let opts = super::record::RecordOptions {
                 task,
@@ -55,6 +68,7 @@ pub fn run(args: Args, out: &mut impl Write) -> Result<(), CliError> {
                 teleop,
                 camera: size,
                 noise,
+                descend_within_mm: descend_within,
                 append,
                 arm,
                 rerun,

@@ -56,6 +56,9 @@ pub struct RecordOptions {
     pub camera: (usize, usize),
     /// Probability per tick of sending a random dx, dy instead of the expert's (0: never).
     pub noise: f64,
+    /// Reach: how close to the target on both table axes the expert starts down, mm (still
+    /// correcting on the way); `mial record` defaults to [`crate::sim::task::REACH_DESCEND_MM`].
+    pub descend_within_mm: f32,
     /// Add episodes to the recording already in `out` (its settings must match these).
     pub append: bool,
     /// The simulated arm recorded on.
@@ -212,10 +215,12 @@ pub fn run(
             teleop.view = view.clone();
             (Arc::new(RealClock::new()), Box::new(move |_, _| Box::new(teleop) as Box<dyn Brain>))
         } else {
-            let (task, step_mm) = (opts.task, profile.safety.step_mm);
+            let (task, step_mm, descend_within_mm) = (opts.task, profile.safety.step_mm, opts.descend_within_mm);
             (
                 Arc::new(FastClock::new()),
-                Box::new(move |world, target| Box::new(ExpertBrain { task, world, target, step_mm }) as Box<dyn Brain>),
+                Box::new(move |world, target| {
+                    Box::new(ExpertBrain { task, world, target, step_mm, descend_within_mm }) as Box<dyn Brain>
+                }),
             )
         };
         let log_in = log.clone();
@@ -306,9 +311,20 @@ fn existing(opts: &RecordOptions, profile: &Profile, grid: (usize, usize)) -> Re
     let meta: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| refuse(&meta_path, format!("is not valid JSON: {e}")))?;
     let ours = meta_json(opts, profile, grid, opts.seed, 0, &[]);
-    for key in
-        ["kind", "task", "source", "noise", "camera", "grid", "view_mm", "rate_hz", "step_mm", "state", "actions"]
-    {
+    for key in [
+        "kind",
+        "task",
+        "source",
+        "noise",
+        "descend_within_mm",
+        "camera",
+        "grid",
+        "view_mm",
+        "rate_hz",
+        "step_mm",
+        "state",
+        "actions",
+    ] {
         if meta.get(key) != ours.get(key) {
             return Err(refuse(
                 &meta_path,
@@ -380,6 +396,12 @@ fn write_meta(
     super::paths::write_atomically(&opts.out.join("meta.json"), text.as_bytes())
 }
 
+/// The reach expert's descent band as recorded (null where it does not apply: a person at
+/// the keys, or another task).
+fn expert_descent(opts: &RecordOptions) -> Option<f32> {
+    (!opts.teleop && opts.task == Task::Reach).then_some(opts.descend_within_mm)
+}
+
 fn meta_json(
     opts: &RecordOptions,
     profile: &Profile,
@@ -395,6 +417,7 @@ fn meta_json(
         "source": if opts.teleop { "teleop" } else { "expert" },
         "arm": opts.arm.name(),
         "noise": if opts.teleop { 0.0 } else { opts.noise },
+        "descend_within_mm": expert_descent(opts),
         "first_seed": first_seed,
         "camera": { "width": opts.camera.0, "height": opts.camera.1 },
         "grid": { "height": grid.0, "width": grid.1 },

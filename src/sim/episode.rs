@@ -193,12 +193,14 @@ pub struct ExpertBrain {
     pub target: usize,
     /// Step per action unit, mm.
     pub step_mm: [f32; 3],
+    /// Reach: how close on both table axes the tip starts down, mm ([`Task::expert`]).
+    pub descend_within_mm: f32,
 }
 
 impl Brain for ExpertBrain {
     fn decide(&mut self, _frame: &Frame, _state: &[f32]) -> Result<Decision, StepError> {
         let w = self.world.lock().expect("world lock");
-        let (steps, gripper) = self.task.expert(&w, self.target, self.step_mm);
+        let (steps, gripper) = self.task.expert(&w, self.target, self.step_mm, self.descend_within_mm);
         let o = w.objects[self.target];
         let (u, v) = TASK_VIEW.to_pixel(o.x, o.y, 1, 1);
         Ok(Decision { steps, gripper, f: [u, v], timings: Timings::default() })

@@ -26,6 +26,10 @@ pub const TRAVEL_Z_MM: f32 = 60.0;
 /// Reach succeeds when the tip is this close (3-D) to the top of the target (the paper's 2 cm).
 pub const REACH_TOLERANCE_MM: f32 = 20.0;
 
+/// How close to the target, on both table axes, the reach expert starts down (`mial record
+/// --descend-within`): 1.5 steps of 10 mm, inside the 2 cm the task asks for.
+pub const REACH_DESCEND_MM: f32 = 15.0;
+
 /// Push succeeds when the target has moved this far horizontally (the paper's 30 cm).
 pub const PUSH_DISTANCE_MM: f32 = 300.0;
 
@@ -132,8 +136,18 @@ impl Task {
 
     /// The expert's action in `world` for the target `objects[target]`: dx, dy, dz steps in
     /// {−1, 0, +1} of `step_mm`, and the gripper. Moves across the table at travel height,
-    /// then down, so that it never sweeps other objects away.
-    pub fn expert(self, world: &World, target: usize, step_mm: [f32; 3]) -> ([i32; 3], Gripper) {
+    /// then down, so that it never sweeps other objects away. Reach lowers once the tip is
+    /// within `descend_within_mm` of the target on both table axes, still correcting as it
+    /// goes down (a person at the keys presses "down" once roughly above the apple; the task
+    /// asks for 2 cm); push and pick-and-place, and a value under half a step, lower only once
+    /// centred to half a step.
+    pub fn expert(
+        self,
+        world: &World,
+        target: usize,
+        step_mm: [f32; 3],
+        descend_within_mm: f32,
+    ) -> ([i32; 3], Gripper) {
         let o = world.objects[target];
         let tip = world.tip;
         let toward = |goal: f32, axis: usize| {
@@ -146,18 +160,24 @@ impl Task {
                 0
             }
         };
-        let go = |x: f32, y: f32, z: f32| {
+        let centred = [step_mm[0] / 2.0, step_mm[1] / 2.0];
+        let go_within = |x: f32, y: f32, z: f32, band: [f32; 2]| {
             let (sx, sy) = (toward(x, 0), toward(y, 1));
             // Lower only once above the goal; climb first if the tip is low and far off.
-            let sz = if sx == 0 && sy == 0 { toward(z, 2) } else { toward(z.max(TRAVEL_Z_MM), 2) };
+            let above = (x - tip[0]).abs() <= band[0] && (y - tip[1]).abs() <= band[1];
+            let sz = if above { toward(z, 2) } else { toward(z.max(TRAVEL_Z_MM), 2) };
             if sz > 0 && tip[2] < TRAVEL_Z_MM - step_mm[2] / 2.0 {
                 [0, 0, 1]
             } else {
                 [sx, sy, sz]
             }
         };
+        let go = |x: f32, y: f32, z: f32| go_within(x, y, z, centred);
         match self {
-            Task::Reach => (go(o.x, o.y, REACH_Z), Gripper::Open),
+            Task::Reach => {
+                let band = [descend_within_mm.max(centred[0]), descend_within_mm.max(centred[1])];
+                (go_within(o.x, o.y, REACH_Z, band), Gripper::Open)
+            }
             Task::Push => {
                 let low = tip[2] <= PUSH_Z + step_mm[2] / 2.0;
                 let behind = tip[1] > o.y;
