@@ -21,10 +21,14 @@ cargo build --release --quiet
 log=models/train/table2.log
 : > "$log"
 declare -A count=([reach]=15 [push]=15 [pick-place]=10)
+# These bundles (the privileged f loss) were trained on reach demonstrations whose expert
+# lowers only once centred: --descend-within 0 (push and pick-and-place ignore it).
 for task in reach push pick-place; do
-  ./target/release/mial record --task "$task" --episodes "${count[$task]}" --seed 0 --out "$demos/$task" | tee -a "$log"
+  ./target/release/mial record --task "$task" --episodes "${count[$task]}" --seed 0 --descend-within 0 \
+    --out "$demos/$task" | tee -a "$log"
   # Held out, for the trainer's report only: the layouts the evaluation below runs on.
-  ./target/release/mial record --task "$task" --episodes 20 --seed 1000 --out "$demos/$task-val" | tee -a "$log"
+  ./target/release/mial record --task "$task" --episodes 20 --seed 1000 --descend-within 0 \
+    --out "$demos/$task-val" | tee -a "$log"
 done
 demos=$(realpath "$demos")
 # The recipes of the committed bundles (docs/experiments/table2.md): models/train/recipes/
