@@ -380,6 +380,10 @@ fn a_recording_is_never_mixed_refused_unless_appending_and_append_continues_it()
         .unwrap_err()
         .to_string();
     assert!(e.contains("--seed") && e.contains("layout 0"), "{e}");
+    // Another expert: refused.
+    let other = RecordOptions { descend_within_mm: 0.0, ..opts(true, 5, (96, 96)) };
+    let e = record::run(&other, &mut Vec::new(), &mial::progress::Progress::hidden(), &quit).unwrap_err().to_string();
+    assert!(e.contains("descend_within_mm") && e.contains("meta.json"), "{e}");
     // A half-written episode left by an interruption is not an episode.
     std::fs::create_dir(dir.path().join("ep-001.partial")).unwrap();
     let r = record::run(&opts(true, 5, (96, 96)), &mut Vec::new(), &mial::progress::Progress::hidden(), &quit).unwrap();
@@ -394,6 +398,33 @@ fn a_recording_is_never_mixed_refused_unless_appending_and_append_continues_it()
     assert_eq!(std::fs::read(dir.path().join("ep-000/states.npy")).unwrap(), before, "episode 0 untouched");
     assert!(dir.path().join("ep-001/states.npy").is_file());
     assert!(!dir.path().join("ep-001.partial").exists());
+}
+
+#[test]
+fn a_push_recording_made_before_the_reach_descent_was_recorded_takes_more_episodes() {
+    let (dir, _, _) = record_expert(Task::Push, 1, 0, (96, 96), 0.0);
+    let meta_path = dir.path().join("meta.json");
+    let mut meta: serde_json::Value = serde_json::from_slice(&std::fs::read(&meta_path).unwrap()).unwrap();
+    assert!(meta["descend_within_mm"].is_null(), "push records no descent");
+    meta.as_object_mut().unwrap().remove("descend_within_mm");
+    std::fs::write(&meta_path, serde_json::to_vec(&meta).unwrap()).unwrap();
+    let opts = RecordOptions {
+        task: Task::Push,
+        episodes: 1,
+        seed: 5,
+        out: dir.path().to_path_buf(),
+        teleop: false,
+        camera: (96, 96),
+        noise: 0.0,
+        descend_within_mm: REACH_DESCEND_MM,
+        append: true,
+        arm: SimArm::Magician,
+        rerun: None,
+    };
+    let quit = Arc::new(AtomicBool::new(false));
+    let r = record::run(&opts, &mut Vec::new(), &mial::progress::Progress::hidden(), &quit).unwrap();
+    assert_eq!(r.episodes, 1);
+    assert!(dir.path().join("ep-001/states.npy").is_file());
 }
 
 #[test]

@@ -325,13 +325,16 @@ fn existing(opts: &RecordOptions, profile: &Profile, grid: (usize, usize)) -> Re
         "state",
         "actions",
     ] {
-        if meta.get(key) != ours.get(key) {
+        // A key a recording predates reads as null: push and pick-and-place recorded before the
+        // reach expert's descent was recorded still take more episodes; reach does not.
+        let (theirs, want) = (meta.get(key).unwrap_or(&serde_json::Value::Null), &ours[key]);
+        if theirs != want {
             return Err(refuse(
                 &meta_path,
                 format!(
                     "`{key}` is {} there but {} for this run; --append only adds episodes recorded the same way",
                     meta.get(key).map_or("absent".into(), |v| v.to_string()),
-                    ours[key]
+                    want
                 ),
             ));
         }
