@@ -195,6 +195,23 @@ fn teleop_keys_move_the_tip_the_way_it_moves_on_screen() {
     assert!(end.load(std::sync::atomic::Ordering::Acquire) && !quit.load(std::sync::atomic::Ordering::Acquire));
 }
 
+/// `mial record`'s defaults for one expert episode of `task` at 96×96 into `out`.
+fn record_opts(task: Task, out: &std::path::Path, seed: u64, append: bool) -> RecordOptions {
+    RecordOptions {
+        task,
+        episodes: 1,
+        seed,
+        out: out.to_path_buf(),
+        teleop: false,
+        camera: (96, 96),
+        noise: 0.0,
+        descend_within_mm: REACH_DESCEND_MM,
+        append,
+        arm: SimArm::Magician,
+        rerun: None,
+    }
+}
+
 /// Records `episodes` expert demonstrations into a fresh directory; returns it, the report
 /// and the parsed meta.json.
 fn record_expert(
@@ -205,19 +222,7 @@ fn record_expert(
     noise: f64,
 ) -> (tempfile::TempDir, record::RecordReport, serde_json::Value) {
     let dir = tempfile::tempdir().unwrap();
-    let opts = RecordOptions {
-        task,
-        episodes,
-        seed,
-        out: dir.path().to_path_buf(),
-        teleop: false,
-        camera,
-        noise,
-        descend_within_mm: REACH_DESCEND_MM,
-        append: false,
-        arm: SimArm::Magician,
-        rerun: None,
-    };
+    let opts = RecordOptions { episodes, camera, noise, ..record_opts(task, dir.path(), seed, false) };
     let report =
         record::run(&opts, &mut Vec::new(), &mial::progress::Progress::hidden(), &Arc::new(AtomicBool::new(false)))
             .unwrap();
@@ -351,17 +356,8 @@ fn noisy_demonstrations_send_perturbed_steps_and_label_what_the_expert_wanted() 
 fn a_recording_is_never_mixed_refused_unless_appending_and_append_continues_it() {
     let (dir, _, meta) = record_expert(Task::Reach, 1, 0, (96, 96), 0.0);
     let opts = |append: bool, seed: u64, camera: (usize, usize)| RecordOptions {
-        task: Task::Reach,
-        episodes: 1,
-        seed,
-        out: dir.path().to_path_buf(),
-        teleop: false,
         camera,
-        noise: 0.0,
-        descend_within_mm: REACH_DESCEND_MM,
-        append,
-        arm: SimArm::Magician,
-        rerun: None,
+        ..record_opts(Task::Reach, dir.path(), seed, append)
     };
     let quit = Arc::new(AtomicBool::new(false));
     let before = std::fs::read(dir.path().join("ep-000/states.npy")).unwrap();
@@ -408,19 +404,7 @@ fn a_push_recording_made_before_the_reach_descent_was_recorded_takes_more_episod
     assert!(meta["descend_within_mm"].is_null(), "push records no descent");
     meta.as_object_mut().unwrap().remove("descend_within_mm");
     std::fs::write(&meta_path, serde_json::to_vec(&meta).unwrap()).unwrap();
-    let opts = RecordOptions {
-        task: Task::Push,
-        episodes: 1,
-        seed: 5,
-        out: dir.path().to_path_buf(),
-        teleop: false,
-        camera: (96, 96),
-        noise: 0.0,
-        descend_within_mm: REACH_DESCEND_MM,
-        append: true,
-        arm: SimArm::Magician,
-        rerun: None,
-    };
+    let opts = record_opts(Task::Push, dir.path(), 5, true);
     let quit = Arc::new(AtomicBool::new(false));
     let r = record::run(&opts, &mut Vec::new(), &mial::progress::Progress::hidden(), &quit).unwrap();
     assert_eq!(r.episodes, 1);
