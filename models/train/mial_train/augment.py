@@ -1,8 +1,8 @@
 """Augmentations that keep the labels exact: whole-cell translations of the image (the raster
 order of every object that stays in view is unchanged, the label moves with it), the
 table moved under a calibrated camera (the tip's state moved with the image, the expert's
-relative action kept), and arm-coloured squares pasted over the image (the action kept: the
-apple under a square is still the one the expert went for)."""
+relative action kept), and arm-coloured squares or discs pasted over the image (the action
+kept: the apple under one is still the one the expert went for)."""
 from __future__ import annotations
 
 import torch
@@ -97,4 +97,32 @@ def occlude(x, blobs: int, px: int, rgb, prob: float, gen):
     for i in torch.nonzero(hit).flatten().tolist():
         for u, v in uv[i].tolist():
             out[i, :, v:v + px, u:u + px] = colour[:, None, None]
+    return out
+
+
+def occlude_at(x, centres, discs: int, radius_px: tuple[float, float], jitter_px: float, rgb,
+               prob: float, gen):
+    """Each image, with probability `prob`, with `discs` discs in the arm's colour `rgb` pasted
+    around `centres` [N, 2] (unit image coordinates, (x, y)): each disc's centre is the image's
+    centre moved by up to `jitter_px` each way, its radius drawn in `radius_px` (the simulated
+    tip's disc, which grows with height). The imitation trainer passes the network's own f:
+    no position from the simulator, yet the discs fall on or beside the apple the network is
+    marking, which random squares rarely do, so the frames the demonstrations have only at
+    arrival -- the gripper over its apple, the action still naming that apple -- are seen
+    throughout. `x` is normalised to [-1, 1]."""
+    n, _, h, w = x.shape
+    hit = torch.rand(n, generator=gen) < prob
+    jit = (torch.rand(n, discs, 2, generator=gen) * 2 - 1) * jitter_px
+    rad = radius_px[0] + torch.rand(n, discs, generator=gen) * (radius_px[1] - radius_px[0])
+    colour = (torch.tensor(rgb, dtype=x.dtype) / 255 - 0.5) / 0.5
+    ys, xs = torch.meshgrid(torch.arange(h, dtype=torch.float32) + 0.5,
+                            torch.arange(w, dtype=torch.float32) + 0.5, indexing="ij")
+    out = x.clone()
+    for i in torch.nonzero(hit).flatten().tolist():
+        cx, cy = float(centres[i, 0]) * w, float(centres[i, 1]) * h
+        mask = torch.zeros(h, w, dtype=torch.bool)
+        for k in range(discs):
+            u, v = cx + float(jit[i, k, 0]), cy + float(jit[i, k, 1])
+            mask |= (xs - u) ** 2 + (ys - v) ** 2 <= float(rad[i, k]) ** 2
+        out[i][:, mask] = colour[:, None]
     return out

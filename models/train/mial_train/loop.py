@@ -71,6 +71,9 @@ def add_loop_args(ap: argparse.ArgumentParser, steps: int, lr: float, clip: floa
     ap.add_argument("--clip", type=float, default=clip, help="gradient-norm clip (0: off)")
     ap.add_argument("--cosine", action=argparse.BooleanOptionalAction, default=False,
                     help="decay every lr to 0 over the run on a half cosine (default: constant)")
+    ap.add_argument("--decay-last", type=int, default=0, metavar="STEPS",
+                    help="decay every lr to 0 on a half cosine over the run's last STEPS steps only, "
+                         "constant before (0: off; --cosine takes the whole run instead)")
     ap.add_argument("--keep-best", action=argparse.BooleanOptionalAction, default=False,
                     help="export the weights of the 100-step window with the lowest mean training loss")
     ap.add_argument("--diag", type=Path, help="write collapse diagnostics (JSON lines) to this file")
@@ -234,9 +237,17 @@ def ramp(step: int, start: int, steps: int) -> float:
 
 
 def lr_factor(a, group: dict, step: int) -> float:
-    """The half-cosine decay (--cosine) times the group's own linear warm-up: a group may carry
-    "warmup": (start, steps), its lr 0 up to step `start` and rising to full over `steps`."""
-    f = 0.5 * (1 + math.cos(math.pi * (step - 1) / a.steps)) if a.cosine else 1.0
+    """The half-cosine decay (--cosine over the run, --decay-last over its tail) times the
+    group's own linear warm-up: a group may carry "warmup": (start, steps), its lr 0 up to step
+    `start` and rising to full over `steps`."""
+    tail = getattr(a, "decay_last", 0)
+    if a.cosine:
+        f = 0.5 * (1 + math.cos(math.pi * (step - 1) / a.steps))
+    elif tail > 0:
+        into = max(0, step - 1 - (a.steps - tail))
+        f = 0.5 * (1 + math.cos(math.pi * into / tail))
+    else:
+        f = 1.0
     start, steps = group.get("warmup", (0, 0))
     return f * ramp(step, start, steps) if steps > 0 else f
 

@@ -31,7 +31,7 @@ import torch
 import torch.nn.functional as F
 
 from . import loop, recipe
-from .augment import occlude, shift_by_cells, shift_scene, shift_table
+from .augment import occlude, occlude_at, shift_by_cells, shift_scene, shift_table
 from .bundle import read_trunk, write_bundle
 from .loop import (Batch, add_live_range_args, add_loop_args, entropy_floor_penalty, level_cap_penalty,
                    live_range_penalty, peak_up_penalty, skewness)
@@ -163,6 +163,15 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--occlude-prob", type=float, default=0.5, help="fraction of a batch --occlude covers")
     ap.add_argument("--occlude-rgb", type=int, nargs=3, default=[60, 60, 70], metavar=("R", "G", "B"),
                     help="colour of the --occlude squares (default: the simulated arm's)")
+    ap.add_argument("--occlude-at-f", type=int, default=0, metavar="N",
+                    help="augment (beyond the paper): paste N discs in the arm's colour, of the tip's "
+                         "sizes, around the network's own f (from a forward pass without gradient) on "
+                         "--occlude-at-f-prob of a batch, the action kept: the gripper over the apple the "
+                         "network marks, which the demonstrations show only on arrival (no simulator "
+                         "position used; 0: off)")
+    ap.add_argument("--occlude-at-f-prob", type=float, default=0.5, help="fraction of a batch --occlude-at-f covers")
+    ap.add_argument("--occlude-at-f-jitter", type=float, default=8.0, metavar="PX",
+                    help="each --occlude-at-f disc's centre is f moved by up to this many pixels each way")
     ap.add_argument("--entropy-floor", type=float, default=0.0,
                     help="normalised softmax entropy below which --entropy-weight penalises (0: off)")
     ap.add_argument("--peak-up", type=float, default=0.0,
@@ -219,6 +228,12 @@ def parser() -> argparse.ArgumentParser:
     # A run can collapse late (g pinned at -1, f constant): keep the best window by default.
     ap.set_defaults(keep_best=True)
     return ap
+
+
+def tip_radius_px(width: int) -> tuple[float, float]:
+    """The simulated tip's disc radius at the table and at travel height (src/sim/camera.rs:
+    width / 60 * (1 + z / 100), z from 0 to 60 mm)."""
+    return width / 60.0, width / 60.0 * 1.6
 
 
 def localizer_schedule(loc, a, step: int) -> None:
@@ -302,6 +317,12 @@ def main(argv=None) -> int:
         # would; the centre is 0 once standardised, so they get no gradient until they are zeroed.
         return torch.full_like(f, 0.5) if a.zero_f_weights and step <= a.policy_first else f
 
+    def own_f(xb: torch.Tensor) -> torch.Tensor:
+        """The network's f on these frames as it stands (no gradient; the schedule's layer)."""
+        with torch.no_grad(), torch.autocast(a.device.split(":")[0], dtype=torch.bfloat16, enabled=a.bf16):
+            g0 = trunk(xb.to(a.device))
+            return (loc(g0.float()) if loc is not None else reg(g0.float())).float().cpu()
+
     def batch(step: int) -> Batch:
         localizer_schedule(loc, a, step)
         if a.zero_f_weights and step == a.policy_first + 1:  # the release (policy_f)
@@ -316,6 +337,9 @@ def main(argv=None) -> int:
             xb, cb, tb = shift_table(xb, cb, tb, a.table_shift_cells, 4, meta["view_mm"], gen, a.table_shift_prob)
         if a.occlude > 0:
             xb = occlude(xb, a.occlude, a.occlude_px, a.occlude_rgb, a.occlude_prob, gen)
+        if a.occlude_at_f > 0 and step > a.policy_first:
+            xb = occlude_at(xb, own_f(xb), a.occlude_at_f, tip_radius_px(w), a.occlude_at_f_jitter,
+                            a.occlude_rgb, a.occlude_at_f_prob, gen)
         # The whole batch is drawn (and shifted) on every rank, then each trains on its share.
         kept_total = int((~moved).sum())  # of the whole batch: each rank's share is divided by it
         mine = loop.shard(a, torch.arange(len(idx)))
@@ -405,7 +429,7 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                 "recipe": recipe.relative(a.recipe) or "", "data_seed": meta["first_seed"], "task": meta["task"],
                 "episodes": n_eps, "frames": len(x), "method": a.method, "steps": a.steps, "aux_f": a.aux_f,
                 "shift_cells": a.shift_cells, "table_shift_cells": a.table_shift_cells,
-                "occlude": a.occlude,
+                "occlude": a.occlude, "occlude_at_f": a.occlude_at_f,
                 "anneal_steps": a.anneal_steps, "score_warmup": a.score_warmup, "policy_first": a.policy_first, "trunk_warmup": a.trunk_warmup, "zero_f_weights": a.zero_f_weights,
                 "peak_up": a.peak_up,
                 **({"level_cap": a.level_cap, "level_weight": a.level_weight} if a.level_cap is not None else {}),
