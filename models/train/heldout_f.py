@@ -1,6 +1,6 @@
 """Where a bundle's f lands on recorded demonstrations, frame by frame: the Table II diagnosis.
 
-    python models/train/heldout_f.py models/il-reach-score DEMOS/reach-val [--strip]
+    python models/train/heldout_f.py models/il-reach-score DEMOS/reach-val [--strip [--about-offset]]
 
 Runs the bundle's own vision.onnx (and localize.onnx) with onnxruntime, outside mial, on every
 frame of a `mial record` directory and compares f with the target the simulator recorded
@@ -9,7 +9,10 @@ frame of a `mial record` directory and compares f with the target the simulator 
 within 0.1, the constant offset (bias) and the spread (sd) that is left around it. --strip
 adds one line per episode, a character per frame: `.` within 0.05 of the target, `o` within
 0.1, `X` beyond, and the frame where the expert starts to descend marked by `|` before it --
-where f is lost as the gripper covers its apple, the strip shows it.
+where f is lost as the gripper covers its apple, the strip shows it. A last line measures the
+same from the target moved by the median offset over all frames (the policy absorbs a constant
+offset, so a network whose f sits 0.09 below every apple is still on it); --about-offset draws
+the strip that way too.
 """
 import sys
 from pathlib import Path
@@ -19,9 +22,9 @@ import numpy as np
 from onnx_bundle import locate, preprocess, sessions
 
 
-def main(bundle: Path, demos: Path, strip: bool = False) -> None:
+def main(bundle: Path, demos: Path, strip: bool = False, about_offset: bool = False) -> None:
     vision, localize = sessions(bundle, "vision", "localize")
-    err = []
+    err, episodes = [], []
     for ep in sorted(p for p in demos.iterdir() if p.name.startswith("ep-")):
         images = np.load(ep / "images.npy")
         x = preprocess(bundle, images)
@@ -29,23 +32,30 @@ def main(bundle: Path, demos: Path, strip: bool = False) -> None:
         for t, target in enumerate(np.load(ep / "targets.npy")):
             mine.append(locate(vision, localize, x[t:t + 1])[0] - target)
         err += mine
-        if strip:
-            d = np.linalg.norm(mine, axis=1)
+        episodes.append((ep, np.array(mine)))
+    err = np.array(err)
+    offset = np.median(err, axis=0)
+    if strip:
+        for ep, mine in episodes:
+            d = np.linalg.norm(mine - offset if about_offset else mine, axis=1)
             chars = ["." if e < 0.05 else "o" if e < 0.1 else "X" for e in d]
             down = np.nonzero(np.load(ep / "actions.npy")[:, 2] < 0)[0]  # dz = -1: over the target
             if len(down):
                 chars.insert(int(down[0]), "|")
             print(f"{ep.name} {''.join(chars)}")
-    err = np.array(err)
     d = np.linalg.norm(err, axis=1)
     near = d < 0.1
     print(f"{bundle.name} on {demos}: {len(d)} frames, |f - target| median {np.median(d):.3f} mean {d.mean():.3f}, "
           f"beyond 0.05: {(d > 0.05).mean():.0%}, beyond 0.1: {(~near).mean():.0%}; within 0.1: "
           f"bias (x, y) {err[near].mean(0).round(4)}, sd {err[near].std(0).round(4)}")
+    r = np.linalg.norm(err - offset, axis=1)
+    print(f"about the median offset {offset.round(3)}: beyond 0.05: {(r > 0.05).mean():.0%}, "
+          f"beyond 0.1: {(r > 0.1).mean():.0%}")
 
 
 if __name__ == "__main__":
-    args = [v for v in sys.argv[1:] if v != "--strip"]
+    flags = {"--strip", "--about-offset"}
+    args = [v for v in sys.argv[1:] if v not in flags]
     if len(args) != 2:
         sys.exit(__doc__)
-    main(Path(args[0]), Path(args[1]), "--strip" in sys.argv[1:])
+    main(Path(args[0]), Path(args[1]), "--strip" in sys.argv[1:], "--about-offset" in sys.argv[1:])

@@ -169,6 +169,9 @@ def parser() -> argparse.ArgumentParser:
                          "--occlude-at-f-prob of a batch, the action kept: the gripper over the apple the "
                          "network marks, which the demonstrations show only on arrival (no simulator "
                          "position used; 0: off)")
+    ap.add_argument("--occlude-at-f-from", type=int, metavar="STEP",
+                    help="start --occlude-at-f at this step (default: when --policy-first releases the "
+                         "trunk); later, f has formed on the apples before discs follow it")
     ap.add_argument("--occlude-at-f-prob", type=float, default=0.5, help="fraction of a batch --occlude-at-f covers")
     ap.add_argument("--occlude-at-f-jitter", type=float, default=8.0, metavar="PX",
                     help="each --occlude-at-f disc's centre is f moved by up to this many pixels each way")
@@ -337,7 +340,8 @@ def main(argv=None) -> int:
             xb, cb, tb = shift_table(xb, cb, tb, a.table_shift_cells, 4, meta["view_mm"], gen, a.table_shift_prob)
         if a.occlude > 0:
             xb = occlude(xb, a.occlude, a.occlude_px, a.occlude_rgb, a.occlude_prob, gen)
-        if a.occlude_at_f > 0 and step > a.policy_first:
+        start = a.policy_first if a.occlude_at_f_from is None else a.occlude_at_f_from
+        if a.occlude_at_f > 0 and step > start:
             xb = occlude_at(xb, own_f(xb), a.occlude_at_f, tip_radius_px(w), a.occlude_at_f_jitter,
                             a.occlude_rgb, a.occlude_at_f_prob, gen)
         # The whole batch is drawn (and shifted) on every rank, then each trains on its share.
@@ -430,6 +434,7 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                 "episodes": n_eps, "frames": len(x), "method": a.method, "steps": a.steps, "aux_f": a.aux_f,
                 "shift_cells": a.shift_cells, "table_shift_cells": a.table_shift_cells,
                 "occlude": a.occlude, "occlude_at_f": a.occlude_at_f,
+                "occlude_at_f_from": a.occlude_at_f_from,
                 "anneal_steps": a.anneal_steps, "score_warmup": a.score_warmup, "policy_first": a.policy_first, "trunk_warmup": a.trunk_warmup, "zero_f_weights": a.zero_f_weights,
                 "peak_up": a.peak_up,
                 **({"level_cap": a.level_cap, "level_weight": a.level_weight} if a.level_cap is not None else {}),
