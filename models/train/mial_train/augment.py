@@ -103,8 +103,8 @@ def occlude(x, blobs: int, px: int, rgb, prob: float, gen):
 def occlude_at(x, centres, discs: int, radius_px: tuple[float, float], jitter_px: float, rgb,
                prob: float, gen):
     """Each image, with probability `prob`, with `discs` discs in the arm's colour `rgb` pasted
-    around `centres` [N, 2] (unit image coordinates, (x, y)): each disc's centre is the image's
-    centre moved by up to `jitter_px` each way, its radius drawn in `radius_px` (the simulated
+    around `centres` [N, 2] (unit image coordinates, (x, y)): each disc's centre is that image's
+    point moved by up to `jitter_px` each way, its radius drawn in `radius_px` (the simulated
     tip's disc, which grows with height). The imitation trainer passes the network's own f:
     no position from the simulator, yet the discs fall on or beside the apple the network is
     marking, which random squares rarely do, so the frames the demonstrations have only at

@@ -239,6 +239,21 @@ def tip_radius_px(width: int) -> tuple[float, float]:
     return width / 60.0, width / 60.0 * 1.6
 
 
+def occlusions(xb: torch.Tensor, step: int, a, gen, trunk, head) -> torch.Tensor:
+    """The arm-coloured squares at random places (--occlude) and the discs around the
+    network's own f as it stands (--occlude-at-f: a forward pass without gradient through
+    `trunk` and `head`, the localizer or regression that makes f, at this step's schedule)."""
+    if a.occlude > 0:
+        xb = occlude(xb, a.occlude, a.occlude_px, a.occlude_rgb, a.occlude_prob, gen)
+    start = a.policy_first if a.occlude_at_f_from is None else a.occlude_at_f_from
+    if a.occlude_at_f > 0 and step > start:
+        with torch.no_grad(), torch.autocast(a.device.split(":")[0], dtype=torch.bfloat16, enabled=a.bf16):
+            f = head(trunk(xb.to(a.device)).float()).float().cpu()
+        xb = occlude_at(xb, f, a.occlude_at_f, tip_radius_px(xb.shape[3]), a.occlude_at_f_jitter,
+                        a.occlude_rgb, a.occlude_at_f_prob, gen)
+    return xb
+
+
 def localizer_schedule(loc, a, step: int) -> None:
     """The softmax's softening (--anneal-steps) and the score map's warm-up (--score-warmup)
     at this step; both reach 1, the paper's layer, when they end."""
@@ -320,12 +335,6 @@ def main(argv=None) -> int:
         # would; the centre is 0 once standardised, so they get no gradient until they are zeroed.
         return torch.full_like(f, 0.5) if a.zero_f_weights and step <= a.policy_first else f
 
-    def own_f(xb: torch.Tensor) -> torch.Tensor:
-        """The network's f on these frames as it stands (no gradient; the schedule's layer)."""
-        with torch.no_grad(), torch.autocast(a.device.split(":")[0], dtype=torch.bfloat16, enabled=a.bf16):
-            g0 = trunk(xb.to(a.device))
-            return (loc(g0.float()) if loc is not None else reg(g0.float())).float().cpu()
-
     def batch(step: int) -> Batch:
         localizer_schedule(loc, a, step)
         if a.zero_f_weights and step == a.policy_first + 1:  # the release (policy_f)
@@ -338,12 +347,7 @@ def main(argv=None) -> int:
             xb, tb, moved = shift_by_cells(xb, tb, a.shift_cells, 4, gen, a.shift_prob)
         if a.table_shift_cells > 0:
             xb, cb, tb = shift_table(xb, cb, tb, a.table_shift_cells, 4, meta["view_mm"], gen, a.table_shift_prob)
-        if a.occlude > 0:
-            xb = occlude(xb, a.occlude, a.occlude_px, a.occlude_rgb, a.occlude_prob, gen)
-        start = a.policy_first if a.occlude_at_f_from is None else a.occlude_at_f_from
-        if a.occlude_at_f > 0 and step > start:
-            xb = occlude_at(xb, own_f(xb), a.occlude_at_f, tip_radius_px(w), a.occlude_at_f_jitter,
-                            a.occlude_rgb, a.occlude_at_f_prob, gen)
+        xb = occlusions(xb, step, a, gen, trunk, loc if loc is not None else reg)
         # The whole batch is drawn (and shifted) on every rank, then each trains on its share.
         kept_total = int((~moved).sum())  # of the whole batch: each rank's share is divided by it
         mine = loop.shard(a, torch.arange(len(idx)))
