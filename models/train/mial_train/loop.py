@@ -240,12 +240,11 @@ def lr_factor(a, group: dict, step: int) -> float:
     """The half-cosine decay (--cosine over the run, --decay-last over its tail) times the
     group's own linear warm-up: a group may carry "warmup": (start, steps), its lr 0 up to step
     `start` and rising to full over `steps`."""
-    tail = getattr(a, "decay_last", 0)
     if a.cosine:
         f = 0.5 * (1 + math.cos(math.pi * (step - 1) / a.steps))
-    elif tail > 0:
-        into = max(0, step - 1 - (a.steps - tail))
-        f = 0.5 * (1 + math.cos(math.pi * into / tail))
+    elif a.decay_last > 0:
+        into = max(0, step - 1 - (a.steps - a.decay_last))
+        f = 0.5 * (1 + math.cos(math.pi * into / a.decay_last))
     else:
         f = 1.0
     start, steps = group.get("warmup", (0, 0))
