@@ -173,8 +173,9 @@ def parser() -> argparse.ArgumentParser:
                     help="start --occlude-at-f at this step (default: when --policy-first releases the "
                          "trunk); later, f has formed on the apples before discs follow it")
     ap.add_argument("--occlude-at-f-prob", type=float, default=0.5, help="fraction of a batch --occlude-at-f covers")
-    ap.add_argument("--occlude-at-f-jitter", type=float, default=8.0, metavar="PX",
-                    help="each --occlude-at-f disc's centre is f moved by up to this many pixels each way")
+    ap.add_argument("--occlude-at-f-jitter", type=float, default=12.0, metavar="PX",
+                    help="each --occlude-at-f disc's centre is f moved by up to this many pixels each way "
+                         "(more than the 9 px a network's f was measured to sit off its apple)")
     ap.add_argument("--entropy-floor", type=float, default=0.0,
                     help="normalised softmax entropy below which --entropy-weight penalises (0: off)")
     ap.add_argument("--peak-up", type=float, default=0.0,
