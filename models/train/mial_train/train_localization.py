@@ -76,9 +76,15 @@ def load(data: Path, n: int | None = None):
 
 
 def accuracy(net: Net, x, y, size: int) -> float:
+    """The 8 px hit rate of the layer as exported (the softmax unsoftened)."""
     net.eval()
+    t = net.loc.temperature if net.loc is not None else 1.0
+    if net.loc is not None:
+        net.loc.temperature = 1.0
     with torch.no_grad():
         f = torch.cat([net(x[i:i + 256]) for i in range(0, len(x), 256)])
+    if net.loc is not None:
+        net.loc.temperature = t
     d = (f - y).abs() * size
     net.train()
     return float(((d[:, 0] < 8) & (d[:, 1] < 8)).float().mean())
@@ -106,6 +112,12 @@ def parser() -> argparse.ArgumentParser:
                          "cells each way, its label with it (0: off). Exact: every other apple is later in "
                          "raster order than the labelled one, which is kept whole in view")
     ap.add_argument("--shift-prob", type=float, default=0.5, help="fraction of a batch --shift-cells moves")
+    ap.add_argument("--anneal-steps", type=int, default=0,
+                    help="soften the softmax at the start: its logits times --anneal-from at step 1, rising "
+                         "linearly to x1 at this step (0: off). Why: while the softmax is soft every cell "
+                         "carries mass, so the loss on f reaches cells no training target ever falls in "
+                         "(the one-hot table's unseen quadrant); once sharp those cells get no gradient")
+    ap.add_argument("--anneal-from", type=float, default=0.05, help="the softmax's logit factor at step 1")
     ap.add_argument("--fixed-batch", action=argparse.BooleanOptionalAction, default=False,
                     help="train every step on the same first --batch scenes (no sampling; ablation of batch composition)")
     add_live_range_args(ap)
@@ -139,6 +151,8 @@ def main(argv=None) -> int:
     tag = f"[{a.method} n={a.n_train}]"
 
     def batch(step: int) -> Batch:
+        if net.loc is not None and a.anneal_steps > 0:
+            net.loc.temperature = min(1.0, a.anneal_from + (1.0 - a.anneal_from) * (step - 1) / a.anneal_steps)
         n = min(a.batch, len(x))
         idx = torch.arange(n) if a.fixed_batch else torch.randint(0, len(x), (n,), generator=gen)
         xb, yb = x[idx], y[idx]
@@ -172,6 +186,8 @@ def main(argv=None) -> int:
     if a.rank != 0:
         return 0  # every rank holds the same weights; rank 0 exports them
     net = net.cpu().eval()
+    if net.loc is not None:
+        net.loc.temperature = 1.0  # (a run shorter than its anneal exports the paper's layer)
     if val is not None:
         # PyTorch's own score on the first scenes of the val stream: `cargo test` checks that
         # `mial eval` on the same stream agrees, through tract and the SIMD localizer.
@@ -186,7 +202,8 @@ def main(argv=None) -> int:
         regression=a.method if a.method in ("fc", "conv") else None,
         source={"command": recipe.command("mial_train.train_localization", argv or sys.argv[1:]),
                 "recipe": recipe.relative(a.recipe) or "", "data_seed": meta["seed"], "n_train": a.n_train,
-                "method": a.method, "steps": a.steps, "shift_cells": a.shift_cells, "cosine": a.cosine, "bf16": a.bf16,
+                "method": a.method, "steps": a.steps, "shift_cells": a.shift_cells, "anneal_steps": a.anneal_steps,
+                "anneal_from": a.anneal_from, "cosine": a.cosine, "bf16": a.bf16,
                 "sprite": meta["sprite"], "trained": True, "seconds": round(time.time() - t0),
                 "torch": torch.__version__, **extra})
     print(f"wrote {a.out} in {time.time() - t0:.0f}s")
