@@ -170,6 +170,29 @@ class Policy(nn.Module):
         return torch.cat(outs, dim=1)
 
 
+class PolicyEnsemble(nn.Module):
+    """K policies fitted on the same f and state, exported as one policy.onnx with the same
+    contract: each head's logits are the log of the members' mean probabilities, so drawing at
+    T = 1 draws from their mixture and greedy takes its mode. Why: fitted on 135 frames one
+    policy's draw of initial weights moves reach success by about 5 points (table2.md); the
+    mean of K draws does not depend on one of them. Beyond the paper, which fits one."""
+
+    def __init__(self, members: list[nn.Module]):
+        super().__init__()
+        self.members = nn.ModuleList(members)
+        self.offsets = members[0].offsets
+
+    def forward(self, f: torch.Tensor, c: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
+        outs = [m(f, c, prev) for m in self.members]
+        heads = []
+        for off, size in zip(self.offsets, HEAD_SIZES):
+            p = torch.stack([torch.softmax(o[:, off:off + size], dim=1) for o in outs]).mean(dim=0)
+            # A probability that underflows would make a logit -inf, which the runtime refuses
+            # (a non-finite value holds the arm): floor it far below any decision's scale.
+            heads.append(torch.log(p.clamp_min(1e-30)))
+        return torch.cat(heads, dim=1)
+
+
 class Vision(nn.Module):
     """What vision.onnx computes: the trunk, and for the regression baselines their head too
     (then the graph's output is f instead of g)."""

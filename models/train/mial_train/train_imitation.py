@@ -35,7 +35,7 @@ from .augment import occlude, occlude_at, shift_by_cells, shift_scene, shift_tab
 from .bundle import read_trunk, write_bundle
 from .loop import (Batch, add_live_range_args, add_loop_args, entropy_floor_penalty, level_cap_penalty,
                    live_range_penalty, peak_up_penalty, skewness)
-from .model import HEAD_SIZES, Localizer, Policy, Regression, Trunk, Vision
+from .model import HEAD_SIZES, Localizer, Policy, PolicyEnsemble, Regression, Trunk, Vision
 
 MEAN, STD = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
 # Action values of each head (bundle.ACTION_HEADS) -> class index.
@@ -132,6 +132,20 @@ def fit_policy(policy, fs, c, cls, prev, steps: int, lr: float, tag: str,
     policy.eval()
 
 
+def fit_policies(a, policy, fs, c, cls, prev, meta, tag):
+    """The --policy-steps stage: `policy` fitted on the frozen network's f, and with
+    --policy-ensemble K, K - 1 more drawn fresh (seeds seed+1 ...) and fitted the same way."""
+    members = [policy]
+    for k in range(1, a.policy_ensemble):
+        torch.manual_seed(a.seed + k)
+        members.append(NormalisedPolicy(policy.c_mean, policy.c_std))
+    for k, member in enumerate(members):
+        name = tag if a.policy_ensemble == 1 else f"{tag} member {k + 1}/{a.policy_ensemble}"
+        fit_policy(member, fs, c, cls, prev, a.policy_steps, a.lr_policy, name,
+                   view=meta["view_mm"], shift_mm=a.policy_shift, seed=a.seed + k)
+    return policy if len(members) == 1 else PolicyEnsemble(members).eval()
+
+
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--method", choices=["score", "fc"])
@@ -218,6 +232,9 @@ def parser() -> argparse.ArgumentParser:
                          "is what the image adds to the state")
     ap.add_argument("--policy-steps", type=int, default=0,
                     help="full-batch steps fitting the policy alone on the frozen network's f (0: off)")
+    ap.add_argument("--policy-ensemble", type=int, default=1, metavar="K",
+                    help="fit K policies in the --policy-steps stage (the first is the end-to-end one, the "
+                         "others fresh) and export their mixture as one policy.onnx (beyond the paper; 1: off)")
     ap.add_argument("--lr-policy", type=float, default=3e-3, help="Adam lr of the --policy-steps stage")
     ap.add_argument("--policy-shift", type=float, default=0.0, metavar="MM",
                     help="--policy-steps sees each frame with the table moved by up to MM (needs the "
@@ -407,8 +424,7 @@ def main(argv=None) -> int:
     policy.eval()
     fs = locate(vision, loc, x)
     if a.policy_steps > 0:
-        fit_policy(policy, fs, c, cls, prev, a.policy_steps, a.lr_policy, tag,
-                   view=meta["view_mm"], shift_mm=a.policy_shift, seed=a.seed)
+        policy = fit_policies(a, policy, fs, c, cls, prev, meta, tag)
     export(a, argv, vision, loc, policy, (x, c, cls, raw, states, meta, n_eps), held_out, fs, prev,
            keep.step if keep is not None else a.steps, t0, tag)
     return 0
@@ -444,7 +460,7 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                 "peak_up": a.peak_up,
                 **({"level_cap": a.level_cap, "level_weight": a.level_weight} if a.level_cap is not None else {}),
                 "vision_from": recipe.relative(a.vision_from), "lr_policy_e2e": a.lr_policy_e2e, "kept_step": kept_step, "trained": True,
-                "seconds": round(time.time() - t0), "train_head_accuracy": fit, "policy_steps": a.policy_steps,
+                "seconds": round(time.time() - t0), "train_head_accuracy": fit, "policy_steps": a.policy_steps, "policy_ensemble": a.policy_ensemble,
                 "policy_shift_mm": a.policy_shift,
                 **({f"val_{k}": v for k, v in val.items()} if val else {}), "torch": torch.__version__})
     print(f"wrote {a.out} in {time.time() - t0:.0f}s")
