@@ -89,6 +89,21 @@ def add_loop_args(ap: argparse.ArgumentParser, steps: int, lr: float, clip: floa
     ap.add_argument("--out", type=Path)
 
 
+def add_anneal_args(ap: argparse.ArgumentParser, why: str) -> None:
+    """--anneal-steps / --anneal-from, read by `anneal_factor`; `why` ends the help."""
+    ap.add_argument("--anneal-steps", type=int, default=0,
+                    help="soften the softmax at the start: its logits times --anneal-from at step 1, rising "
+                         "linearly to x1 at this step (0: off). " + why)
+    ap.add_argument("--anneal-from", type=float, default=0.05, help="the softmax's logit factor at step 1")
+
+
+def anneal_factor(a, step: int) -> float:
+    """The softmax's logit factor at this step under --anneal-steps (1 once it ends)."""
+    if a.anneal_steps <= 0:
+        return 1.0
+    return min(1.0, a.anneal_from + (1.0 - a.anneal_from) * (step - 1) / a.anneal_steps)
+
+
 def add_live_range_args(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--tanh-fp32", action=argparse.BooleanOptionalAction, default=False,
                     help="run the trunk's last 1x1 conv and tanh in f32 under the bf16 autocast")

@@ -203,12 +203,8 @@ def parser() -> argparse.ArgumentParser:
                          "paper, no position used)")
     ap.add_argument("--level-weight", type=float, default=1.0,
                     help="weight of mean(relu(mean of u over the cells - --level-cap))")
-    ap.add_argument("--anneal-steps", type=int, default=0,
-                    help="soften the score-map softmax at the start (its logits times --anneal-from, rising "
-                         "linearly to 1 over this many steps; 0: off). Measured on reach from actions "
-                         "alone: it does not keep the softmax from saturating, --entropy-floor does "
-                         "(docs/experiments/collapse.md)")
-    ap.add_argument("--anneal-from", type=float, default=0.05, help="the softmax's logit factor at step 1")
+    loop.add_anneal_args(ap, "Measured on reach from actions alone: it does not keep the softmax from "
+                         "saturating, --entropy-floor does (docs/experiments/collapse.md)")
     ap.add_argument("--score-warmup", type=int, nargs=2, metavar=("FROM", "TO"),
                     help="bring the frozen score map in late: its weight is 0 before step FROM and rises "
                          "linearly to --score-init at step TO, so the softmax starts broad and every cell "
@@ -277,8 +273,7 @@ def localizer_schedule(loc, a, step: int) -> None:
     at this step; both reach 1, the paper's layer, when they end."""
     if loc is None:
         return
-    if a.anneal_steps > 0:
-        loc.temperature = min(1.0, a.anneal_from + (1.0 - a.anneal_from) * (step - 1) / a.anneal_steps)
+    loc.temperature = loop.anneal_factor(a, step)
     if a.score_warmup is not None:
         lo, hi = a.score_warmup
         loc.score_factor = loop.ramp(step, lo, hi - lo)

@@ -112,12 +112,9 @@ def parser() -> argparse.ArgumentParser:
                          "cells each way, its label with it (0: off). Exact: every other apple is later in "
                          "raster order than the labelled one, which is kept whole in view")
     ap.add_argument("--shift-prob", type=float, default=0.5, help="fraction of a batch --shift-cells moves")
-    ap.add_argument("--anneal-steps", type=int, default=0,
-                    help="soften the softmax at the start: its logits times --anneal-from at step 1, rising "
-                         "linearly to x1 at this step (0: off). Why: while the softmax is soft every cell "
-                         "carries mass, so the loss on f reaches cells no training target ever falls in "
-                         "(the one-hot table's unseen quadrant); once sharp those cells get no gradient")
-    ap.add_argument("--anneal-from", type=float, default=0.05, help="the softmax's logit factor at step 1")
+    loop.add_anneal_args(ap, "Why: while the softmax is soft every cell carries mass, so the loss on f "
+                         "reaches cells no training target falls in (the one-hot table's unseen quadrant); "
+                         "once sharp those cells get no gradient. Measured on one-hot: not kept (table1.md)")
     ap.add_argument("--fixed-batch", action=argparse.BooleanOptionalAction, default=False,
                     help="train every step on the same first --batch scenes (no sampling; ablation of batch composition)")
     add_live_range_args(ap)
@@ -151,8 +148,8 @@ def main(argv=None) -> int:
     tag = f"[{a.method} n={a.n_train}]"
 
     def batch(step: int) -> Batch:
-        if net.loc is not None and a.anneal_steps > 0:
-            net.loc.temperature = min(1.0, a.anneal_from + (1.0 - a.anneal_from) * (step - 1) / a.anneal_steps)
+        if net.loc is not None:
+            net.loc.temperature = loop.anneal_factor(a, step)
         n = min(a.batch, len(x))
         idx = torch.arange(n) if a.fixed_batch else torch.randint(0, len(x), (n,), generator=gen)
         xb, yb = x[idx], y[idx]
