@@ -6,6 +6,8 @@ discrete actions, autoregressively (eq. 1).
 """
 from __future__ import annotations
 
+import contextlib
+
 import torch
 from torch import nn
 import torch.nn.functional as F
@@ -146,6 +148,19 @@ class Localizer(nn.Module):
         elif self.prior == "score":
             out["score_weight"] = float(self.score_weight.detach())
         return out
+
+
+@contextlib.contextmanager
+def exported_layer(loc):
+    """The localizer as it will be exported (no softening, the whole score map) for the span."""
+    saved = (loc.temperature, loc.score_factor) if loc is not None else None
+    if loc is not None:
+        loc.temperature, loc.score_factor = 1.0, 1.0
+    try:
+        yield
+    finally:
+        if loc is not None:
+            loc.temperature, loc.score_factor = saved
 
 
 class Policy(nn.Module):

@@ -20,7 +20,6 @@ on held-out demonstrations (e.g. `mial record --seed 1000`), so over-fitting sho
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import sys
 import time
@@ -35,7 +34,7 @@ from .augment import occlude, occlude_at, shift_by_cells, shift_scene, shift_tab
 from .bundle import read_trunk, write_bundle
 from .loop import (Batch, add_live_range_args, add_loop_args, entropy_floor_penalty, level_cap_penalty,
                    live_range_penalty, peak_up_penalty, skewness)
-from .model import HEAD_SIZES, Localizer, Policy, PolicyEnsemble, Regression, Trunk, Vision
+from .model import HEAD_SIZES, Localizer, Policy, PolicyEnsemble, Regression, Trunk, Vision, exported_layer
 
 MEAN, STD = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
 # Action values of each head (bundle.ACTION_HEADS) -> class index.
@@ -277,19 +276,6 @@ def localizer_schedule(loc, a, step: int) -> None:
     if a.score_warmup is not None:
         lo, hi = a.score_warmup
         loc.score_factor = loop.ramp(step, lo, hi - lo)
-
-
-@contextlib.contextmanager
-def exported_layer(loc):
-    """The localizer as it will be exported (no softening, the whole score map) for the span."""
-    saved = (loc.temperature, loc.score_factor) if loc is not None else None
-    if loc is not None:
-        loc.temperature, loc.score_factor = 1.0, 1.0
-    try:
-        yield
-    finally:
-        if loc is not None:
-            loc.temperature, loc.score_factor = saved
 
 
 def build(a, h: int, w: int):

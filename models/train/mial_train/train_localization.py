@@ -23,7 +23,7 @@ from . import loop, recipe
 from .augment import shift_by_cells
 from .bundle import write_bundle
 from .loop import Batch, add_live_range_args, add_loop_args, live_range_penalty
-from .model import Localizer, Regression, Trunk, Vision
+from .model import Localizer, Regression, Trunk, Vision, exported_layer
 
 MEAN, STD = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
 PRIORS = {"softmax": "none", "onehot": "one-hot", "coord": "coord", "score": "score"}
@@ -78,13 +78,8 @@ def load(data: Path, n: int | None = None):
 def accuracy(net: Net, x, y, size: int) -> float:
     """The 8 px hit rate of the layer as exported (the softmax unsoftened)."""
     net.eval()
-    t = net.loc.temperature if net.loc is not None else 1.0
-    if net.loc is not None:
-        net.loc.temperature = 1.0
-    with torch.no_grad():
+    with torch.no_grad(), exported_layer(net.loc):
         f = torch.cat([net(x[i:i + 256]) for i in range(0, len(x), 256)])
-    if net.loc is not None:
-        net.loc.temperature = t
     d = (f - y).abs() * size
     net.train()
     return float(((d[:, 0] < 8) & (d[:, 1] < 8)).float().mean())
