@@ -190,7 +190,8 @@ class PolicyEnsemble(nn.Module):
     contract: each head's logits are the log of the members' mean probabilities, so drawing at
     T = 1 draws from their mixture and greedy takes its mode. Why: fitted on 135 frames one
     policy's draw of initial weights moves reach success by about 5 points (table2.md); the
-    mean of K draws does not depend on one of them. Beyond the paper, which fits one."""
+    mean of K draws does not depend on one of them. Beyond the paper, which fits one; measured
+    on five reach networks, K = 5 gains nothing: the members fail on the same layouts."""
 
     def __init__(self, members: list[nn.Module]):
         super().__init__()

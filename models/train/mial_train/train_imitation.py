@@ -229,7 +229,8 @@ def parser() -> argparse.ArgumentParser:
                     help="full-batch steps fitting the policy alone on the frozen network's f (0: off)")
     ap.add_argument("--policy-ensemble", type=int, default=1, metavar="K",
                     help="fit K policies in the --policy-steps stage (the first is the end-to-end one, the "
-                         "others fresh) and export their mixture as one policy.onnx (beyond the paper; 1: off)")
+                         "others fresh) and export their mixture as one policy.onnx (beyond the paper; 1: off). "
+                         "Measured on reach, K = 5: no gain (docs/experiments/table2.md)")
     ap.add_argument("--lr-policy", type=float, default=3e-3, help="Adam lr of the --policy-steps stage")
     ap.add_argument("--policy-shift", type=float, default=0.0, metavar="MM",
                     help="--policy-steps sees each frame with the table moved by up to MM (needs the "
