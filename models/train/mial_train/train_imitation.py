@@ -39,6 +39,7 @@ from .model import HEAD_SIZES, Localizer, Policy, PolicyEnsemble, Regression, Tr
 MEAN, STD = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
 # Action values of each head (bundle.ACTION_HEADS) -> class index.
 OFFSETS = [sum(HEAD_SIZES[:i]) for i in range(len(HEAD_SIZES))]
+DZ_DOWN = 0  # class index of dz = -1 (values -1, 0, +1)
 
 
 class NormalisedPolicy(Policy):
@@ -85,9 +86,17 @@ def one_hot_prev(cls: torch.Tensor) -> torch.Tensor:
     return prev
 
 
-def heads_loss(logits: torch.Tensor, cls: torch.Tensor, reduction: str = "mean") -> torch.Tensor:
-    """Eq. 1 under teacher forcing: the sum of the four heads' cross-entropies."""
-    return sum(F.cross_entropy(logits[:, off:off + n], cls[:, i], reduction=reduction)
+def heads_loss(logits: torch.Tensor, cls: torch.Tensor, reduction: str = "mean",
+               descent_lateral: float = 1.0) -> torch.Tensor:
+    """Eq. 1 under teacher forcing: the sum of the four heads' cross-entropies. With
+    `descent_lateral` below 1 the dx and dy terms of frames whose demonstrated dz is -1 count
+    that much (--descent-lateral-weight); reduction "sum" then."""
+    if descent_lateral == 1.0:
+        return sum(F.cross_entropy(logits[:, off:off + n], cls[:, i], reduction=reduction)
+                   for i, (off, n) in enumerate(zip(OFFSETS, HEAD_SIZES)))
+    down = cls[:, 2] == DZ_DOWN
+    lateral = torch.where(down, descent_lateral, 1.0)
+    return sum((F.cross_entropy(logits[:, off:off + n], cls[:, i], reduction="none") * (lateral if i < 2 else 1.0)).sum()
                for i, (off, n) in enumerate(zip(OFFSETS, HEAD_SIZES)))
 
 
@@ -225,6 +234,11 @@ def parser() -> argparse.ArgumentParser:
                     help="Adam lr of the policy in the end-to-end stage (default: --lr). Higher keeps the "
                          "policy near its best fit on the current f, so the gradient reaching the image "
                          "is what the image adds to the state")
+    ap.add_argument("--descent-lateral-weight", type=float, default=1.0, metavar="W",
+                    help="in the end-to-end stage, weight of the dx and dy losses on frames whose "
+                         "demonstrated dz is -1 (1: as every other term). Over its apple the tip "
+                         "covers it, and the sideways steps of a descent turn on offsets the image "
+                         "does not show there; the policy stage fits every frame whatever W is")
     ap.add_argument("--policy-steps", type=int, default=0,
                     help="full-batch steps fitting the policy alone on the frozen network's f (0: off)")
     ap.add_argument("--policy-ensemble", type=int, default=1, metavar="K",
@@ -362,7 +376,7 @@ def main(argv=None) -> int:
         logits = policy(policy_f(step, f.float())[keep_a], cb[keep_a], pb[keep_a])
         # Summed over this rank's kept samples, divided by the whole batch's: the ranks' mean
         # gradient is then the one-process gradient whatever each share kept.
-        loss = heads_loss(logits, kb[keep_a], "sum") * (a.world / kept_total) if keep_a.any() else f.sum() * 0
+        loss = heads_loss(logits, kb[keep_a], "sum", a.descent_lateral_weight) * (a.world / kept_total) if keep_a.any() else f.sum() * 0
         if a.aux_f > 0:
             loss = loss + a.aux_f * ((f.float() - tb) ** 2).sum(dim=1).mean()
         loss = loss + live_range_penalty(u, a.live_margin, a.live_weight)
