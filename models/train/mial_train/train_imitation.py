@@ -90,14 +90,15 @@ def heads_loss(logits: torch.Tensor, cls: torch.Tensor, reduction: str = "mean",
                descent_lateral: float = 1.0) -> torch.Tensor:
     """Eq. 1 under teacher forcing: the sum of the four heads' cross-entropies. With
     `descent_lateral` below 1 the dx and dy terms of frames whose demonstrated dz is -1 count
-    that much (--descent-lateral-weight); reduction "sum" then."""
+    that much (--descent-lateral-weight)."""
     if descent_lateral == 1.0:
         return sum(F.cross_entropy(logits[:, off:off + n], cls[:, i], reduction=reduction)
                    for i, (off, n) in enumerate(zip(OFFSETS, HEAD_SIZES)))
     down = cls[:, 2] == DZ_DOWN
     lateral = torch.where(down, descent_lateral, 1.0)
-    return sum((F.cross_entropy(logits[:, off:off + n], cls[:, i], reduction="none") * (lateral if i < 2 else 1.0)).sum()
-               for i, (off, n) in enumerate(zip(OFFSETS, HEAD_SIZES)))
+    total = sum((F.cross_entropy(logits[:, off:off + n], cls[:, i], reduction="none") * (lateral if i < 2 else 1.0)).sum()
+                for i, (off, n) in enumerate(zip(OFFSETS, HEAD_SIZES)))
+    return total / len(cls) if reduction == "mean" else total
 
 
 def f_corr(f: torch.Tensor, tgt: torch.Tensor) -> dict:
