@@ -256,6 +256,11 @@ def parser() -> argparse.ArgumentParser:
                     help="start the trunk from BUNDLE's trained vision.onnx (a score-map bundle, e.g. one "
                          "trained on another task's demonstrations of the same objects); with --steps 0 "
                          "only the policy stage trains, on that network's f")
+    ap.add_argument("--sharpen", type=float, default=1.0, metavar="K",
+                    help="with --vision-from: multiply the loaded localizer's logits (g's 1x1 weight and "
+                         "the score weight) by K before the policy stage, and export them so (1: as "
+                         "loaded). The score map's raster step is 0.21 logits at -120, so two instances a "
+                         "few raster positions apart share the softmax; K sharpens that (table2.md)")
     ap.add_argument("--val", type=Path, help="held-out `mial record` directory to report on (never trained on)")
     add_live_range_args(ap)
     add_loop_args(ap, steps=1500, lr=1e-3, clip=1.0)
@@ -326,6 +331,10 @@ def main(argv=None) -> int:
     if a.vision_from is not None:
         a.vision_from = recipe.in_repository(a.vision_from)  # resolved once: loaded and recorded
         read_trunk(trunk, loc, a.vision_from)
+        if a.sharpen != 1.0 and loc is not None:
+            with torch.no_grad():  # both terms of the logits: the order's margins grow with g's contrast
+                loc.conv.weight.mul_(a.sharpen)
+                loc.score_weight.mul_(a.sharpen)
     policy = NormalisedPolicy(c.mean(dim=0), c.std(dim=0).clamp(min=1e-3))
     for m in (trunk, loc, reg, policy):
         if m is not None:
