@@ -241,7 +241,7 @@ def parser() -> argparse.ArgumentParser:
                          "covers it, and the sideways steps of a descent turn on offsets the image "
                          "does not show there; the policy stage fits every frame whatever W is. "
                          "Measured, in no recipe: at 0, demonstrations recorded with --descend-within 20 "
-                         "train on 3 seeds of 4 (0 of 3 at 1); on the 15 mm ones it lowers reach (table2.md)")
+                         "train on 3 seeds of 5 (0 of 3 at 1); on the 15 mm ones it lowers reach (table2.md)")
     ap.add_argument("--policy-steps", type=int, default=0,
                     help="full-batch steps fitting the policy alone on the frozen network's f (0: off)")
     ap.add_argument("--policy-ensemble", type=int, default=1, metavar="K",
