@@ -328,6 +328,8 @@ def main(argv=None) -> int:
     x, c, cls, tgt, raw, states, meta, n_eps = load(a.data)
     h, w = x.shape[2], x.shape[3]
     trunk, loc, reg = build(a, h, w)
+    if a.sharpen != 1.0 and (a.vision_from is None or not a.sharpen > 0):
+        sys.exit(f"--sharpen {a.sharpen}: a positive factor, and only with --vision-from (the loaded localizer)")
     if a.vision_from is not None:
         a.vision_from = recipe.in_repository(a.vision_from)  # resolved once: loaded and recorded
         read_trunk(trunk, loc, a.vision_from)
