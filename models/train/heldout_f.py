@@ -13,13 +13,12 @@ where f is lost as the gripper covers its apple, the strip shows it. A last line
 same from the target moved by the median offset over all frames (the policy absorbs a constant
 offset, so a network whose f sits 0.09 below every apple is still on it); --about-offset draws
 the strip that way too. --blend prints, per episode, the share of the spatial softmax's mass
-on the first frame that lies beyond 2.5 cells of its most probable cell (the softmax
-recomputed from g with the manifest's weights), marking the row-boundary layouts (`rb`: the
+on the first frame that lies beyond 2.5 cells of its most probable cell (localize.onnx's
+softmax map), marking the row-boundary layouts (`rb`: the
 recording's `rivals_within_a_row`): where it is large, f averages two instances.
 """
 import json
 import sys
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -59,23 +58,17 @@ def main(bundle: Path, demos: Path, strip: bool = False, about_offset: bool = Fa
 
 
 def blend(bundle: Path, demos: Path) -> None:
-    vision, = sessions(bundle, "vision")
-    loc = tomllib.loads((bundle / "manifest.toml").read_text())["localization"]
-    if loc.get("prior") != "score" or loc.get("order") != "raster":
-        sys.exit(f"{bundle}: --blend reads a raster score-map bundle (manifest [localization])")
-    h, w = loc["height"], loc["width"]
-    score = (np.arange(h * w) / (h * w - 1)).reshape(h, w)  # raster order (docs/bundles.md)
-    rows, cols = np.mgrid[0:h, 0:w]
+    vision, localize = sessions(bundle, "vision", "localize")
+    if localize is None:
+        sys.exit(f"{bundle}: --blend reads a spatial-softmax bundle (no localize.onnx)")
     outcomes = json.loads((demos / "meta.json").read_text())["outcomes"]
     for k, ep in enumerate(sorted(p for p in demos.iterdir() if p.name.startswith("ep-"))):
-        g = vision.run(None, {"x": preprocess(bundle, np.load(ep / "images.npy")[:1])})[0][0]
-        z = np.tensordot(np.array(loc["weights"]), g, 1) + loc["bias"] + loc["score_weight"] * score
-        p = np.exp(z - z.max())
-        p /= p.sum()
+        g = vision.run(None, {"x": preprocess(bundle, np.load(ep / "images.npy")[:1])})[0]
+        p = localize.run(None, {"g": g})[1][0]  # the softmax over the cells (localize.onnx `heat`)
         i, j = np.unravel_index(p.argmax(), p.shape)
+        rows, cols = np.indices(p.shape)
         off = 1.0 - p[np.hypot(rows - i, cols - j) <= 2.5].sum()
         print(f"{ep.name} {'rb' if outcomes[k]['rivals_within_a_row'] else '  '} mass off the chosen instance {off:.3f}")
-
 
 if __name__ == "__main__":
     if "--blend" in sys.argv[1:]:
