@@ -260,7 +260,9 @@ def parser() -> argparse.ArgumentParser:
                     help="with --vision-from: multiply the loaded localizer's logits (g's 1x1 weight and "
                          "the score weight) by K before the policy stage, and export them so (1: as "
                          "loaded). The score map's raster step is 0.21 logits at -120, so two instances a "
-                         "few raster positions apart share the softmax; K sharpens that (table2.md)")
+                         "few raster positions apart share the softmax; K sharpens that. Measured, reach policy "
+                         "stage on five networks: K = 3 gives 69.0 / 73.5 % greedy / drawn against 66.0 / 68.0 "
+                         "(docs/experiments/table2.md)")
     ap.add_argument("--val", type=Path, help="held-out `mial record` directory to report on (never trained on)")
     add_live_range_args(ap)
     add_loop_args(ap, steps=1500, lr=1e-3, clip=1.0)
@@ -328,12 +330,12 @@ def main(argv=None) -> int:
     x, c, cls, tgt, raw, states, meta, n_eps = load(a.data)
     h, w = x.shape[2], x.shape[3]
     trunk, loc, reg = build(a, h, w)
-    if a.sharpen != 1.0 and (a.vision_from is None or not a.sharpen > 0):
-        sys.exit(f"--sharpen {a.sharpen}: a positive factor, and only with --vision-from (the loaded localizer)")
+    if a.sharpen != 1.0 and (a.vision_from is None or loc is None or not a.sharpen > 0):
+        sys.exit(f"--sharpen {a.sharpen}: a positive factor, and only with --vision-from of a score-map bundle")
     if a.vision_from is not None:
         a.vision_from = recipe.in_repository(a.vision_from)  # resolved once: loaded and recorded
         read_trunk(trunk, loc, a.vision_from)
-        if a.sharpen != 1.0 and loc is not None:
+        if a.sharpen != 1.0:
             with torch.no_grad():  # both terms of the logits: the order's margins grow with g's contrast
                 loc.conv.weight.mul_(a.sharpen)
                 loc.score_weight.mul_(a.sharpen)
