@@ -71,6 +71,9 @@ def blend(bundle: Path, demos: Path) -> None:
         print(f"{ep.name} {'rb' if outcomes[k]['rivals_within_a_row'] else '  '} mass off the chosen instance {off:.3f}")
 
 if __name__ == "__main__":
+    if {"-h", "--help"} & set(sys.argv[1:]):
+        print(__doc__)
+        sys.exit(0)
     if "--blend" in sys.argv[1:]:
         args = [v for v in sys.argv[1:] if v != "--blend"]
         sys.exit(blend(Path(args[0]), Path(args[1])) if len(args) == 2 else __doc__)

@@ -274,7 +274,7 @@ def parser() -> argparse.ArgumentParser:
                          "the score weight) by K before the policy stage, and export them so (1: as "
                          "loaded). The score map's raster step is 0.21 logits at -120, so two instances a "
                          "few raster positions apart share the softmax; K sharpens that. Measured, reach policy "
-                         "stage on five networks: K = 3 gives 69.0 / 73.5 % greedy / drawn against 66.0 / 68.0 "
+                         "stage on five networks: K = 3 gives 69.0 / 73.5 %% greedy / drawn against 66.0 / 68.0 "
                          "(docs/experiments/table2.md)")
     ap.add_argument("--policy-from", type=Path, metavar="BUNDLE",
                     help="start the policy from BUNDLE's policy.onnx, its standardisation kept (e.g. the "
