@@ -96,3 +96,13 @@ def command(module: str, argv) -> str:
                 rest = "DATA/" + p.name
         out.append(prefix + sep + rest)
     return f"python -m {module} " + " ".join(out)
+
+
+def require_files(directory: Path, names: tuple[str, ...], made_by: str) -> None:
+    """Exit naming the directory and the first missing file, and what writes such a directory,
+    instead of a traceback from deep inside numpy."""
+    if not directory.is_dir():
+        sys.exit(f"{directory}: no such directory (expected the output of {made_by})")
+    for name in names:
+        if not (directory / name).is_file():
+            sys.exit(f"{directory}: no {name} (expected the output of {made_by})")

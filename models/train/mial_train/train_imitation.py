@@ -64,10 +64,14 @@ def load(data: Path):
         raw, states, a, targets, episode, meta = lerobot.load(Path(str(data)[len("lerobot:"):]))
         n_eps = len(np.unique(episode))
     else:
+        recipe.require_files(data, ("meta.json",), "`mial record`")
         meta = json.loads((data / "meta.json").read_text())
         eps = sorted(p for p in data.iterdir() if p.is_dir() and p.name.startswith("ep-") and "." not in p.name)
         if not eps:
             sys.exit(f"{data}: no ep-NNN directories (record them with `mial record`)")
+        for ep in eps:
+            recipe.require_files(ep, tuple(f"{k}.npy" for k in ("images", "states", "actions", "targets")),
+                                 "`mial record`")
         arrays = [[np.load(ep / f"{k}.npy") for ep in eps] for k in ("images", "states", "actions", "targets")]
         raw, states, a, targets = (np.concatenate(v) for v in arrays)
         n_eps = len(eps)

@@ -63,6 +63,7 @@ class Net(nn.Module):
 
 
 def load(data: Path, n: int | None = None):
+    recipe.require_files(data, ("images.npy", "labels.npy", "meta.json"), "`mial synth localization`")
     images = np.load(data / "images.npy", mmap_mode="r")
     labels = np.load(data / "labels.npy")
     meta = json.loads((data / "meta.json").read_text())
