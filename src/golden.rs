@@ -18,7 +18,8 @@ use crate::policy::Sampling;
 /// (a layout or weight mistake moves g by ~1e-1); `f` is in unit image coordinates, where
 /// 1e-5 is 0.001 px on a 120 px image. `logits` is relative, |Δ| / max(1, |logit|): a policy
 /// fitted to its demonstrations (`--policy-steps`) has logits of ±200, where one f32 rounding
-/// of a 16-wide sum is already ~1e-5 and tract's and PyTorch's summation orders differ by 1e-4.
+/// of a 16-wide sum is already ~1e-5 and tract's and PyTorch's summation orders differ by 1e-4;
+/// they are the policy's on PyTorch's f (see `policy_on_golden_f`).
 pub const TOLERANCE: Tolerance = Tolerance { x: 1e-6, g: 2e-5, f: 1e-5, logits: 1e-4 };
 
 /// Tolerances of an int8 vision graph against its golden outputs (`[int8] golden`), which
@@ -130,6 +131,9 @@ pub struct Parity {
     pub max_diff: Tolerance,
     /// Largest |f_kernel − f_localize.onnx| (tract running the reference graph).
     pub kernel_vs_graph: f32,
+    /// Largest relative logit difference with the policy fed the runtime's own f rather than
+    /// PyTorch's (reported, not judged: see [`run_cases`]).
+    pub logits_chained: f32,
     /// Cases whose sampled actions all equal PyTorch's.
     pub actions_equal: usize,
     /// The vision graph that ran.
@@ -234,6 +238,26 @@ pub fn check_kernels(
     Ok(out)
 }
 
+/// The policy's logits on PyTorch's own f and state against PyTorch's logits. Each stage is
+/// judged on its golden input: fed the runtime's f, a policy fitted to its demonstrations
+/// amplifies f's last-bit differences (|Δf| 3.6e-7 moved one reach policy's logits by 1.2e-4
+/// relative, and 12 ulps of PyTorch's own f by 3.7e-4 under onnxruntime), which says how steep
+/// the model is, not whether mial computes it. The chain is still held to PyTorch's greedy
+/// actions. A non-finite golden f or a failing policy is an infinite difference.
+fn policy_on_golden_f(
+    engine: &mut Engine,
+    case: &GoldenCase,
+    state: &[f32],
+    out: &mut crate::policy::Logits,
+    want: &[f32],
+) -> f32 {
+    let (Some(policy), [x, y]) = (engine.policy_mut(), case.f.as_slice()) else { return f32::INFINITY };
+    match policy.act([*x, *y], state, out) {
+        Ok(_) => max_relative(out, want),
+        Err(_) => f32::INFINITY,
+    }
+}
+
 fn run_cases(
     engine: &mut Engine,
     cases: &[GoldenCase],
@@ -242,6 +266,7 @@ fn run_cases(
     let precision = engine.precision();
     let tolerance = if precision == Precision::Int8 { INT8_TOLERANCE } else { TOLERANCE };
     let mut p = Parity { cases: cases.len(), precision, tolerance, ..Parity::default() };
+    let mut on_golden_f = crate::policy::Logits::new();
     for (i, case) in cases.iter().enumerate() {
         let state = case.state.clone().unwrap_or_default();
         let out = engine
@@ -254,7 +279,8 @@ fn run_cases(
         }
         d.f = d.f.max(max_abs(&out.f, &case.f));
         if let Some(logits) = &case.logits {
-            d.logits = d.logits.max(max_relative(engine.logits(), logits));
+            d.logits = d.logits.max(policy_on_golden_f(engine, case, &state, &mut on_golden_f, logits));
+            p.logits_chained = p.logits_chained.max(max_relative(engine.logits(), logits));
         }
         let ours: Vec<i64> = out.actions.iter().map(|a| a.index as i64).collect();
         if case.actions.as_deref().is_none_or(|a| a == ours.as_slice()) {

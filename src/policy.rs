@@ -121,14 +121,17 @@ impl Policy {
             if z.iter().any(|v| !v.is_finite()) {
                 return Err(PolicyError::NonFinite { head });
             }
-            let _ = logits.extend_from_slice(z);
+            // Manifest::parse bounds the heads by MAX_HEADS × MAX_CLASSES: the buffer's size.
+            logits.extend_from_slice(z).expect("heads fit Logits by Manifest::parse");
             let probs = softmax(z);
             let index = match &mut self.sampling {
                 Sampling::Greedy => argmax(z),
                 Sampling::Temperature { temperature, rng } => draw(&tempered(z, *temperature)[..classes], rng.f32()),
             };
             self.graph.input_mut(2)[offset + index] = 1.0;
-            let _ = actions.push(HeadOutcome { index, value: values[index], probs, classes });
+            actions
+                .push(HeadOutcome { index, value: values[index], probs, classes })
+                .expect("at most MAX_HEADS heads by Manifest::parse");
         }
         Ok(actions)
     }

@@ -118,8 +118,8 @@ fn print_parity(out: &mut impl Write, lead: &str, p: &golden::Parity) -> Result<
     let d = &p.max_diff;
     writeln!(
         out,
-        "{lead} {} golden case(s) at {}: max |Δx| {:.1e}, |Δg| {:.1e}, |Δf| {:.1e}, Δlogits (relative) {:.1e}, kernel vs localize.onnx {:.1e}, actions equal {}/{} → {}",
-        p.cases, p.precision.name(), d.x, d.g, d.f, d.logits, p.kernel_vs_graph, p.actions_equal, p.cases,
+        "{lead} {} golden case(s) at {}: max |Δx| {:.1e}, |Δg| {:.1e}, |Δf| {:.1e}, Δlogits (relative, on PyTorch's f) {:.1e} ({:.1e} on mial's f), kernel vs localize.onnx {:.1e}, actions equal {}/{} → {}",
+        p.cases, p.precision.name(), d.x, d.g, d.f, d.logits, p.logits_chained, p.kernel_vs_graph, p.actions_equal, p.cases,
         if p.passes() { "OK" } else { "FAIL" }
     )?;
     Ok(())

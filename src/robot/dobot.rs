@@ -60,10 +60,11 @@ pub fn checksum(body: &[u8]) -> u8 {
 pub fn frame(id: u8, ctrl: u8, params: &[u8]) -> Packet {
     assert!(params.len() <= MAX_PARAMS, "params fit a packet by construction");
     let mut p = Packet::new();
-    let _ = p.extend_from_slice(&[0xAA, 0xAA, params.len() as u8 + 2, id, ctrl]);
-    let _ = p.extend_from_slice(params);
+    // Header 5 + params ≤ MAX_PARAMS + checksum 1: a Packet's capacity, by the assert above.
+    p.extend_from_slice(&[0xAA, 0xAA, params.len() as u8 + 2, id, ctrl]).expect("5 header bytes");
+    p.extend_from_slice(params).expect("params ≤ MAX_PARAMS");
     let sum = checksum(&p[3..]);
-    let _ = p.push(sum);
+    p.push(sum).expect("the checksum's byte is counted in Packet");
     p
 }
 
@@ -75,14 +76,15 @@ pub fn encode(request: &Request) -> Packet {
         Request::GetAlarms => (id::ALARMS_STATE, 0),
         Request::ClearAlarms => (id::ALARMS_STATE, CTRL_WRITE),
         Request::MoveBy { dx, dy, dz } => {
-            let _ = params.push(PTP_MOVL_INC);
+            // Mode byte + four f32: 17 of MAX_PARAMS bytes.
+            params.push(PTP_MOVL_INC).expect("17 bytes fit MAX_PARAMS");
             for v in [dx, dy, dz, 0.0] {
-                let _ = params.extend_from_slice(&v.to_le_bytes());
+                params.extend_from_slice(&v.to_le_bytes()).expect("17 bytes fit MAX_PARAMS");
             }
             (id::SET_PTP_CMD, CTRL_WRITE | CTRL_QUEUED)
         }
         Request::Gripper(g) | Request::Suction(g) => {
-            let _ = params.extend_from_slice(&[1, (g == Gripper::Closed) as u8]);
+            params.extend_from_slice(&[1, (g == Gripper::Closed) as u8]).expect("2 bytes fit MAX_PARAMS");
             let id = if matches!(request, Request::Gripper(_)) {
                 id::END_EFFECTOR_GRIPPER
             } else {
@@ -177,7 +179,7 @@ impl Parser {
     pub fn feed(&mut self, bytes: &[u8]) -> usize {
         let room = self.buf.capacity() - self.buf.len();
         let n = room.min(bytes.len());
-        let _ = self.buf.extend_from_slice(&bytes[..n]);
+        self.buf.extend_from_slice(&bytes[..n]).expect("n ≤ the room left");
         n
     }
 

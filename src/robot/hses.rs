@@ -116,7 +116,8 @@ impl HsesRequest {
     /// Command, instance, attribute, service and payload.
     pub fn parts(&self) -> (u16, u16, u8, u8, heapless::Vec<u8, 104>) {
         let mut p = heapless::Vec::new();
-        let word = |p: &mut heapless::Vec<u8, 104>, v: i32| p.extend_from_slice(&v.to_le_bytes()).is_ok();
+        // The largest payload, a move, is 26 words: the 104 bytes of the buffer.
+        let word = |p: &mut heapless::Vec<u8, 104>, v: i32| p.extend_from_slice(&v.to_le_bytes()).expect("≤ 26 words");
         let on_off = |on: bool| if on { 1 } else { 2 };
         let head = match *self {
             HsesRequest::Status => (cmd::STATUS, 1, 0, service::GET_ALL),
@@ -146,7 +147,7 @@ impl HsesRequest {
                 (cmd::MOVE, MOVE_STRAIGHT_INCREMENTAL, 1, service::SET_ALL)
             }
             HsesRequest::Output { group, gripper } => {
-                let _ = p.push(u8::from(gripper == Gripper::Closed));
+                p.push(u8::from(gripper == Gripper::Closed)).expect("one byte of 104");
                 (cmd::IO, group, 1, service::SET_SINGLE)
             }
         };
