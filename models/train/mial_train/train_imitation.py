@@ -62,7 +62,6 @@ def load(data: Path):
         from . import lerobot
 
         raw, states, a, targets, episode, meta = lerobot.load(Path(str(data)[len("lerobot:"):]))
-        n_eps = len(np.unique(episode))
     else:
         recipe.require_files(data, ("meta.json",), "`mial record`")
         meta = json.loads((data / "meta.json").read_text())
@@ -74,13 +73,30 @@ def load(data: Path):
                                  "`mial record`")
         arrays = [[np.load(ep / f"{k}.npy") for ep in eps] for k in ("images", "states", "actions", "targets")]
         raw, states, a, targets = (np.concatenate(v) for v in arrays)
-        n_eps = len(eps)
+        episode = np.concatenate([np.full(len(v), i) for i, v in enumerate(arrays[2])])
     x = (raw.astype(np.float32) / 255.0 - np.asarray(MEAN, np.float32)) / np.asarray(STD, np.float32)
     x = torch.from_numpy(np.ascontiguousarray(x.transpose(0, 3, 1, 2)))
     c = torch.from_numpy(np.asarray(states, np.float32))
     cls = torch.from_numpy(np.asarray(a, np.int64) + np.array([1, 1, 1, 0])).long()  # dx,dy,dz -> 0..2
     tgt = torch.from_numpy(np.asarray(targets, np.float32))
-    return x, c, cls, tgt, raw, np.asarray(states, np.float32), meta, n_eps
+    return x, c, cls, tgt, raw, np.asarray(states, np.float32), meta, np.asarray(episode)
+
+
+def approach_frames(cls: torch.Tensor, episode: np.ndarray) -> torch.Tensor:
+    """Indices of each episode's frames up to the end of its first descent (the first run of
+    demonstrated dz = -1; the whole episode if it never goes down): the way to the object,
+    where the image decides the action. Read from the demonstrated actions alone."""
+    keep = []
+    for e in np.unique(episode):
+        rows = np.flatnonzero(episode == e)
+        down = (cls[rows, 2] == 0).numpy()  # dz class 0 is -1
+        if not down.any():
+            keep.append(rows)
+            continue
+        first = int(np.argmax(down))
+        end = first + int(np.argmin(down[first:])) if not down[first:].all() else len(rows)
+        keep.append(rows[:end])
+    return torch.from_numpy(np.concatenate(keep))
 
 
 def one_hot_prev(cls: torch.Tensor) -> torch.Tensor:
@@ -164,7 +180,8 @@ def policy_frames(a, vision, loc, frames, meta):
     recording's after them, located by the same frozen network."""
     if a.policy_also is None:
         return frames
-    x2, c2, cls2, _, _, _, meta2, n2 = load(a.policy_also)
+    x2, c2, cls2, _, _, _, meta2, ep2 = load(a.policy_also)
+    n2 = len(np.unique(ep2))
     if (meta2["camera"], meta2["view_mm"], meta2["step_mm"]) != (meta["camera"], meta["view_mm"], meta["step_mm"]):
         sys.exit(f"--policy-also {a.policy_also}: another camera, view or step than --data's")
     print(f"policy stage also on {a.policy_also}: {n2} {meta2['task']} episodes, {len(x2)} frames", flush=True)
@@ -259,6 +276,11 @@ def parser() -> argparse.ArgumentParser:
                          "does not show there; the policy stage fits every frame whatever W is. "
                          "Measured, in no recipe: at 0, demonstrations recorded with --descend-within 20 "
                          "train on 3 seeds of 5 (0 of 3 at 1); on the 15 mm ones it lowers reach (table2.md)")
+    ap.add_argument("--approach-only", action=argparse.BooleanOptionalAction, default=False,
+                    help="in the end-to-end stage, train on each demonstration's frames up to the end of "
+                         "its first descent only (read from the demonstrated dz; the policy stage fits "
+                         "every frame). Push and pick-and-place spend most frames pushing or carrying, "
+                         "which the tip's state explains, so the image's gradient is small (table2.md)")
     ap.add_argument("--policy-steps", type=int, default=0,
                     help="full-batch steps fitting the policy alone on the frozen network's f (0: off)")
     ap.add_argument("--policy-ensemble", type=int, default=1, metavar="K",
@@ -353,7 +375,9 @@ def main(argv=None) -> int:
     torch.manual_seed(a.seed)
     torch.set_num_threads(a.threads)
     torch.set_flush_denormal(a.flush_denormal)
-    x, c, cls, tgt, raw, states, meta, n_eps = load(a.data)
+    x, c, cls, tgt, raw, states, meta, episode = load(a.data)
+    n_eps = len(np.unique(episode))
+    pool = approach_frames(cls, episode) if a.approach_only else torch.arange(len(x))
     h, w = x.shape[2], x.shape[3]
     trunk, loc, reg = build(a, h, w)
     if a.sharpen != 1.0 and (a.vision_from is None or loc is None or not a.sharpen > 0):
@@ -385,7 +409,8 @@ def main(argv=None) -> int:
     gen = torch.Generator().manual_seed(a.seed)
     t0 = time.time()
     tag = f"[{a.method} {meta['task']}]"
-    print(f"{tag} {n_eps} episodes, {len(x)} frames {w}x{h}", flush=True)
+    print(f"{tag} {n_eps} episodes, {len(x)} frames {w}x{h}"
+          + (f", end to end on their {len(pool)} approach frames" if a.approach_only else ""), flush=True)
     held_out = load(a.val) if a.val is not None else None
     last = {}
 
@@ -399,7 +424,7 @@ def main(argv=None) -> int:
         if a.zero_f_weights and step == a.policy_first + 1:  # the release (policy_f)
             with torch.no_grad():
                 policy.trunk[0].weight[:, :2].zero_()  # its first inputs are f (x, y)
-        idx = torch.randint(0, len(x), (min(a.batch, len(x)),), generator=gen)
+        idx = pool[torch.randint(0, len(pool), (min(a.batch, len(pool)),), generator=gen)]
         xb, tb, cb, moved = x[idx], tgt[idx], c[idx], torch.zeros(len(idx), dtype=torch.bool)
         # A feature cell is 4 pixels: the Fig. 2 trunk pools twice.
         if a.shift_cells > 0:
