@@ -238,7 +238,7 @@ pub fn check_kernels(
     Ok(out)
 }
 
-/// The policy's logits on PyTorch's own f and state against PyTorch's logits. Each stage is
+/// The policy's logits on PyTorch's own f and state against PyTorch's logits. The policy is
 /// judged on its golden input: fed the runtime's f, a policy fitted to its demonstrations
 /// amplifies f's last-bit differences (|Δf| 3.6e-7 moved one reach policy's logits by 1.2e-4
 /// relative, and 12 ulps of PyTorch's own f by 3.7e-4 under onnxruntime), which says how steep
