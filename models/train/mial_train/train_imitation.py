@@ -528,7 +528,8 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                 "peak_up": a.peak_up,
                 **({"level_cap": a.level_cap, "level_weight": a.level_weight} if a.level_cap is not None else {}),
                 "vision_from": recipe.relative(a.vision_from), **({"policy_from": recipe.relative(a.policy_from)} if a.policy_from else {}),
-                **({"policy_also": recipe.relative(a.policy_also)} if a.policy_also else {}), **({"sharpen": a.sharpen} if a.sharpen != 1.0 else {}), "lr_policy_e2e": a.lr_policy_e2e, "kept_step": kept_step, "trained": True,
+                **({"policy_also": recipe.relative(a.policy_also)} if a.policy_also else {}), **({"sharpen": a.sharpen} if a.sharpen != 1.0 else {}),
+                **({"approach_only": True} if a.approach_only else {}), "lr_policy_e2e": a.lr_policy_e2e, "kept_step": kept_step, "trained": True,
                 "seconds": round(time.time() - t0), "train_head_accuracy": fit, "policy_steps": a.policy_steps, "policy_ensemble": a.policy_ensemble,
                 "policy_shift_mm": a.policy_shift,
                 **({f"val_{k}": v for k, v in val.items()} if val else {}), "torch": torch.__version__})
