@@ -281,8 +281,9 @@ def parser() -> argparse.ArgumentParser:
                          "its first descent only (read from the demonstrated dz; the policy stage fits "
                          "every frame). Push and pick-and-place spend most frames pushing or carrying, "
                          "which the tip's state explains, so the image's gradient is small. Measured, in no "
-                         "recipe, the reach recipe on each task's own demonstrations, seeds 0 / 1: pick-and-place "
-                         "50 / 42.5 %% drawn (2.5 %% without, seed 0), push 27.5 / 27.5 %% (22.5) (table2.md)")
+                         "recipe, the reach recipe on each task's own demonstrations: pick-and-place 50 / 42.5 / 5 %% "
+                         "drawn on seeds 0 / 1 / 2 against 2.5 / 50 %% without (seeds 0 / 1), push 27.5 / 27.5 %% "
+                         "against 22.5 (no gain; table2.md)")
     ap.add_argument("--policy-steps", type=int, default=0,
                     help="full-batch steps fitting the policy alone on the frozen network's f (0: off)")
     ap.add_argument("--policy-ensemble", type=int, default=1, metavar="K",
