@@ -37,9 +37,9 @@ def plot_sign(ax, step, rows) -> None:
 
 def main() -> int:
     args = sys.argv[1:]
-    if {"-h", "--help"} & set(sys.argv[1:]):
+    if {"-h", "--help"} & set(args):
         print(__doc__)
-        sys.exit(0)
+        return 0
     mode = args[0] if args and args[0] in ("--softmax", "--sign") else ""
     softmax, sign = mode == "--softmax", mode == "--sign"
     args = args[1:] if mode else args

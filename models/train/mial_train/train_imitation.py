@@ -94,8 +94,8 @@ def approach_frames(cls: torch.Tensor, episode: np.ndarray) -> torch.Tensor:
             keep.append(rows)
             continue
         first = int(np.argmax(down))
-        end = first + int(np.argmin(down[first:])) if not down[first:].all() else len(rows)
-        keep.append(rows[:end])
+        rest = down[first:]  # the descent, then what follows it
+        keep.append(rows[:first + (len(rest) if rest.all() else int(np.argmin(rest)))])
     return torch.from_numpy(np.concatenate(keep))
 
 
