@@ -15,6 +15,7 @@ use mial::localize::Order;
 use mial::robot::Gripper;
 use mial::sim::arms::SimArm;
 use mial::sim::episode::{self, EpisodeSpec, ExpertBrain};
+use mial::sim::spread::spread_seeds;
 use mial::sim::task::{cell, target_index, Task, REACH_DESCEND_MM};
 use mial::sim::{Object, ObjectKind, World};
 
@@ -230,12 +231,49 @@ fn teleop_keys_move_the_tip_the_way_it_moves_on_screen() {
     assert!(end.load(std::sync::atomic::Ordering::Acquire) && !quit.load(std::sync::atomic::Ordering::Acquire));
 }
 
+#[test]
+fn a_spread_recording_takes_the_layouts_whose_targets_lie_apart_and_keeps_to_them_on_append() {
+    let dir = tempfile::tempdir().unwrap();
+    let quit = Arc::new(AtomicBool::new(false));
+    let opts = RecordOptions { episodes: 2, spread: Some(40), ..record_opts(Task::Reach, dir.path(), 0, false) };
+    let r = record::run(&opts, &mut Vec::new(), &mial::progress::Progress::hidden(), &quit).unwrap();
+    assert_eq!(r.episodes, 2);
+    let seeds: Vec<u64> = r.outcomes.iter().map(|o| o.seed).collect();
+    assert_eq!(seeds, spread_seeds(Task::Reach, 0, 40, (24, 24), Order::Raster)[..2]);
+    // What the episodes show: the second target, as the recorder wrote it (unit image
+    // coordinates), is farther from the first than any consecutive layout's from layout 0.
+    let first_target = |ep: &str| -> Vec<f32> {
+        let f = std::fs::File::open(dir.path().join(ep).join("targets.npy")).unwrap();
+        npyz::NpyFile::new(f).unwrap().into_vec::<f32>().unwrap()[..2].to_vec()
+    };
+    let (a, b) = (first_target("ep-000"), first_target("ep-001"));
+    let apart = (a[0] - b[0]).hypot(a[1] - b[1]);
+    let grid = (24, 24);
+    let consecutive_max = (1..40)
+        .map(|s| {
+            let o = Task::Reach.layout(s, grid, Order::Raster);
+            let t = o[target_index(&o, grid, Order::Raster)];
+            let (u, v) = mial::sim::task::TASK_VIEW.to_pixel(t.x, t.y, 1, 1);
+            (u - a[0]).hypot(v - a[1])
+        })
+        .fold(0.0f32, f32::max);
+    assert!((apart - consecutive_max).abs() < 1e-4, "{apart} vs the farthest of the pool {consecutive_max}");
+    let meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["spread_pool"], 40);
+    // Appending consecutive layouts to a spread recording would mix two kinds: refused.
+    let plain = RecordOptions { seed: 500, ..record_opts(Task::Reach, dir.path(), 0, true) };
+    let e = record::run(&plain, &mut Vec::new(), &mial::progress::Progress::hidden(), &quit).unwrap_err().to_string();
+    assert!(e.contains("spread_pool") && e.contains("meta.json"), "{e}");
+}
+
 /// `mial record`'s defaults for one expert episode of `task` at 96×96 into `out`.
 fn record_opts(task: Task, out: &std::path::Path, seed: u64, append: bool) -> RecordOptions {
     RecordOptions {
         task,
         episodes: 1,
         seed,
+        spread: None,
         out: out.to_path_buf(),
         teleop: false,
         camera: (96, 96),

@@ -48,6 +48,9 @@ pub struct RecordOptions {
     pub episodes: usize,
     /// Seed of the first layout (episode i uses seed + i).
     pub seed: u64,
+    /// Choose the layouts from the seeds `seed .. seed + POOL` so that their targets spread
+    /// over the table ([`crate::sim::spread::spread_seeds`]); `None`: consecutive layouts.
+    pub spread: Option<u64>,
     /// Output directory.
     pub out: PathBuf,
     /// Keyboard instead of the scripted expert.
@@ -198,15 +201,15 @@ pub fn run(
     let tap = tap.map(|t| Arc::new(Mutex::new(t)));
     let mut report =
         RecordReport { task: opts.task.name(), episodes: 0, tried: 0, frames: 0, outcomes: Vec::new(), rerun: None };
-    let mut seed = opts.seed;
-    // A scripted expert that fails 3 layouts in a row is a bug, not bad luck.
-    while report.episodes < opts.episodes && report.tried < opts.episodes * 3 && !quit.load(Ordering::Acquire) {
+    for seed in layout_seeds(opts, grid) {
+        if report.episodes >= opts.episodes || quit.load(Ordering::Acquire) {
+            break;
+        }
         let mut spec = EpisodeSpec {
             arm: opts.arm,
             counts: counts.clone(),
             ..EpisodeSpec::new(opts.task, seed, opts.camera, grid)
         };
-        seed += 1;
         report.tried += 1;
         let log = Arc::new(Mutex::new(Vec::new()));
         let end = Arc::new(AtomicBool::new(false));
@@ -277,6 +280,22 @@ pub fn run(
     Ok(report)
 }
 
+/// The layouts a run may try, in order: `3 × episodes` of them (a scripted expert that fails
+/// a third of its layouts is a bug, not bad luck), consecutive from `--seed` or, with
+/// `--spread POOL`, the pool's seeds in spread order.
+fn layout_seeds(opts: &RecordOptions, grid: (usize, usize)) -> Vec<u64> {
+    let tries = 3 * opts.episodes as u64;
+    match opts.spread {
+        None => (opts.seed..opts.seed.saturating_add(tries)).collect(),
+        Some(pool) => {
+            let order = EpisodeSpec::new(opts.task, opts.seed, opts.camera, grid).order;
+            let mut seeds = crate::sim::spread::spread_seeds(opts.task, opts.seed, pool, grid, order);
+            seeds.truncate(tries as usize);
+            seeds
+        }
+    }
+}
+
 /// What an output directory already holds.
 #[derive(Debug, Default)]
 struct Earlier {
@@ -318,6 +337,7 @@ fn existing(opts: &RecordOptions, profile: &Profile, grid: (usize, usize)) -> Re
         "source",
         "noise",
         "descend_within_mm",
+        "spread_pool",
         "camera",
         "grid",
         "view_mm",
@@ -350,8 +370,8 @@ fn existing(opts: &RecordOptions, profile: &Profile, grid: (usize, usize)) -> Re
     }
     let outcomes = meta.get("outcomes").and_then(|v| v.as_array()).cloned().unwrap_or_default();
     let seeds: Vec<u64> = outcomes.iter().filter_map(|o| o.get("seed").and_then(|s| s.as_u64())).collect();
-    let ours = opts.seed..opts.seed.saturating_add(3 * opts.episodes as u64);
-    if let Some(clash) = seeds.iter().find(|&&s| ours.contains(&s)) {
+    let ours = layout_seeds(opts, grid);
+    if let Some(clash) = seeds.iter().find(|&s| ours.contains(s)) {
         let next = seeds.iter().max().map_or(0, |m| m + 1);
         return Err(CliError::Usage {
             flag: "--seed",
@@ -431,6 +451,7 @@ fn meta_json(
         "noise": if opts.teleop { 0.0 } else { opts.noise },
         "descend_within_mm": expert_descent(opts, profile.safety.step_mm),
         "first_seed": first_seed,
+        "spread_pool": opts.spread,
         "camera": { "width": opts.camera.0, "height": opts.camera.1 },
         "grid": { "height": grid.0, "width": grid.1 },
         "view_mm": { "x_near": v.x_near, "x_far": v.x_far, "y_left": v.y_left, "y_right": v.y_right },

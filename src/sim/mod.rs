@@ -10,6 +10,7 @@ pub mod camera;
 pub mod dobot_peer;
 pub mod episode;
 pub mod faults;
+pub mod spread;
 pub mod task;
 pub mod yrc_peer;
 

@@ -1,0 +1,118 @@
+//! Demonstration layouts spread over the table, as an operator arranges them.
+//!
+//! The target of a layout is the apple its order names first, so under raster order it is
+//! nearly always one of the far apples: fifteen consecutive layouts put every target in the
+//! far two thirds of the table, and a policy fitted on them has never seen a target beside
+//! the robot (docs/experiments/table2.md). A person recording demonstrations places the
+//! objects so that the targets cover the table; [`spread_seeds`] does that from a pool of
+//! random layouts, by farthest-point sampling on the target's table position. Only the layout
+//! is chosen; what the demonstrations show is still the expert acting on it.
+
+use super::task::{target_index, Task};
+use crate::localize::Order;
+
+/// The seeds `first .. first + pool`, reordered so that each prefix spreads its targets over
+/// the table: the first is `first`; each next one is the layout whose target lies farthest (in
+/// mm on the table) from every target chosen before it, ties to the lower seed. The order is
+/// the same for the same arguments, and it is a permutation of the pool, so a recorder that
+/// skips a failed layout takes the next-farthest one.
+pub fn spread_seeds(task: Task, first: u64, pool: u64, grid: (usize, usize), order: Order) -> Vec<u64> {
+    let targets: Vec<(u64, [f32; 2])> = (first..first.saturating_add(pool))
+        .map(|seed| {
+            let objects = task.layout(seed, grid, order);
+            let t = objects[target_index(&objects, grid, order)];
+            (seed, [t.x, t.y])
+        })
+        .collect();
+    let Some(&(seed0, p0)) = targets.first() else { return Vec::new() };
+    let dist = |a: [f32; 2], b: [f32; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+    // Nearest distance from each remaining layout's target to the chosen ones.
+    let mut rest: Vec<(u64, [f32; 2], f32)> = targets[1..].iter().map(|&(s, p)| (s, p, dist(p, p0))).collect();
+    let mut chosen = vec![seed0];
+    while !rest.is_empty() {
+        let far = (0..rest.len())
+            .reduce(|best, i| if rest[i].2 > rest[best].2 { i } else { best })
+            .expect("rest is not empty");
+        let (seed, p, _) = rest.swap_remove(far);
+        chosen.push(seed);
+        rest.iter_mut().for_each(|r| r.2 = r.2.min(dist(r.1, p)));
+        // swap_remove breaks the seed order that "ties to the lower seed" relies on.
+        rest.sort_unstable_by_key(|r| r.0);
+    }
+    chosen
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GRID: (usize, usize) = (24, 24);
+
+    fn target(seed: u64) -> [f32; 2] {
+        let objects = Task::Reach.layout(seed, GRID, Order::Raster);
+        let t = objects[target_index(&objects, GRID, Order::Raster)];
+        [t.x, t.y]
+    }
+
+    fn nearest_x(seeds: &[u64]) -> f32 {
+        seeds.iter().map(|&s| target(s)[0]).fold(f32::INFINITY, f32::min)
+    }
+
+    /// The smallest distance between two targets of `seeds`: what spreading raises.
+    fn closest_pair(seeds: &[u64]) -> f32 {
+        let p: Vec<[f32; 2]> = seeds.iter().map(|&s| target(s)).collect();
+        let mut best = f32::INFINITY;
+        for i in 0..p.len() {
+            for j in i + 1..p.len() {
+                best = best.min((p[i][0] - p[j][0]).hypot(p[i][1] - p[j][1]));
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn a_spread_is_a_permutation_of_the_pool_starting_at_its_first_seed() {
+        let s = spread_seeds(Task::Reach, 100, 60, GRID, Order::Raster);
+        assert_eq!(s[0], 100);
+        let mut sorted = s.clone();
+        sorted.sort_unstable();
+        assert_eq!(sorted, (100..160).collect::<Vec<_>>());
+        assert_eq!(s, spread_seeds(Task::Reach, 100, 60, GRID, Order::Raster), "deterministic");
+        assert!(spread_seeds(Task::Reach, 0, 0, GRID, Order::Raster).is_empty());
+    }
+
+    #[test]
+    fn fifteen_spread_layouts_reach_targets_beside_the_robot_that_consecutive_ones_miss() {
+        let consecutive: Vec<u64> = (0..15).collect();
+        let spread = &spread_seeds(Task::Reach, 0, 500, GRID, Order::Raster)[..15];
+        // Consecutive layouts' targets keep away from each other only by chance; spread ones
+        // by construction, and the pool holds targets nearer the base than any of 0..15.
+        assert!(
+            closest_pair(spread) > 2.0 * closest_pair(&consecutive),
+            "{} vs {}",
+            closest_pair(spread),
+            closest_pair(&consecutive)
+        );
+        assert!(
+            nearest_x(spread) < nearest_x(&consecutive) - 15.0,
+            "{} vs {}",
+            nearest_x(spread),
+            nearest_x(&consecutive)
+        );
+    }
+
+    #[test]
+    fn each_next_layout_is_the_one_farthest_from_those_before() {
+        let s = spread_seeds(Task::Reach, 0, 80, GRID, Order::Raster);
+        let p: Vec<[f32; 2]> = s.iter().map(|&seed| target(seed)).collect();
+        let gap = |k: usize, chosen: usize| {
+            p[..chosen].iter().map(|q| (p[k][0] - q[0]).hypot(p[k][1] - q[1])).fold(f32::INFINITY, f32::min)
+        };
+        // Brute force over what was left at each step: none was farther from the chosen set.
+        for k in 1..s.len() {
+            for later in k + 1..s.len() {
+                assert!(gap(k, k) >= gap(later, k), "step {k}: seed {} was farther than {}", s[later], s[k]);
+            }
+        }
+    }
+}
