@@ -174,8 +174,8 @@ pub enum Command {
         /// Choose the layouts from the POOL seeds from --seed on so that their targets spread
         /// over the table, as an operator arranges demonstrations (farthest-point order on the
         /// target's position; a failed layout gives way to the next-farthest). Without it the
-        /// layouts are consecutive, and under raster order their targets keep to the far two
-        /// thirds of the table. Keep the pool clear of the layouts you evaluate on (`mial eval
+        /// layouts are consecutive, and under raster order their targets are nearly always the
+        /// far apples. Keep the pool clear of the layouts you evaluate on (`mial eval
         /// rollout` starts at 1000). Scripted expert only.
         #[arg(long, value_name = "POOL", conflicts_with = "teleop", value_parser = clap::value_parser!(u64).range(1..=100_000))]
         spread: Option<u64>,

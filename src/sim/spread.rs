@@ -1,9 +1,9 @@
 //! Demonstration layouts spread over the table, as an operator arranges them.
 //!
 //! The target of a layout is the apple its order names first, so under raster order it is
-//! nearly always one of the far apples: fifteen consecutive layouts put every target in the
-//! far two thirds of the table, and a policy fitted on them has never seen a target beside
-//! the robot (docs/experiments/table2.md). A person recording demonstrations places the
+//! nearly always one of the far apples: the reach targets of layouts 0–14 all lie 165 mm or
+//! more from the base, and a policy fitted on them has never seen one beside the robot, where
+//! held-out layouts put some (docs/experiments/table2.md). A person recording demonstrations places the
 //! objects so that the targets cover the table; [`spread_seeds`] does that from a pool of
 //! random layouts, by farthest-point sampling on the target's table position. Only the layout
 //! is chosen; what the demonstrations show is still the expert acting on it.
