@@ -239,7 +239,7 @@ fn a_spread_recording_takes_the_layouts_whose_targets_lie_apart_and_keeps_to_the
     let r = record::run(&opts, &mut Vec::new(), &mial::progress::Progress::hidden(), &quit).unwrap();
     assert_eq!(r.episodes, 2);
     let seeds: Vec<u64> = r.outcomes.iter().map(|o| o.seed).collect();
-    assert_eq!(seeds, spread_seeds(Task::Reach, 0, 40, (24, 24), Order::Raster)[..2]);
+    assert_eq!(seeds, spread_seeds(Task::Reach, 0, 40, 2, (24, 24), Order::Raster)[..]);
     // What the episodes show: the second target, as the recorder wrote it (unit image
     // coordinates), is farther from the first than any consecutive layout's from layout 0.
     let first_target = |ep: &str| -> Vec<f32> {

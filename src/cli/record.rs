@@ -289,9 +289,8 @@ fn layout_seeds(opts: &RecordOptions, grid: (usize, usize)) -> Vec<u64> {
         None => (opts.seed..opts.seed.saturating_add(tries)).collect(),
         Some(pool) => {
             let order = EpisodeSpec::new(opts.task, opts.seed, opts.camera, grid).order;
-            let mut seeds = crate::sim::spread::spread_seeds(opts.task, opts.seed, pool, grid, order);
-            seeds.truncate(tries as usize);
-            seeds
+            // A prefix of the spread order, so an --append run sees the same first seeds.
+            crate::sim::spread::spread_seeds(opts.task, opts.seed, pool, tries as usize, grid, order)
         }
     }
 }
