@@ -28,10 +28,7 @@ pub fn spread_seeds(task: Task, first: u64, pool: u64, count: usize, grid: (usiz
             (seed, [t.x, t.y])
         })
         .collect();
-    let Some(&(seed0, p0)) = targets.first() else { return Vec::new() };
-    if count == 0 {
-        return Vec::new();
-    }
+    let Some(&(seed0, p0)) = targets.first().filter(|_| count > 0) else { return Vec::new() };
     let dist = |a: [f32; 2], b: [f32; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
     // Nearest distance from each remaining layout's target to the chosen ones, in seed order
     // (`remove`, not `swap_remove`, keeps it so that ties go to the lower seed).
