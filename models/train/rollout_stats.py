@@ -17,8 +17,8 @@ Paired (files sharing layout seeds): the episodes where one succeeded and the ot
 and the exact two-sided McNemar p (binomial on those discordant episodes): on the same layouts
 the draw of the layouts cancels, so this separates two networks far sooner than comparing
 their two rates. `--paper K/N` also tests each file against a published count (Fisher's exact,
-two-sided; the paper's Table II gives rates only: 100 / 86.6 / 26.6 / 13.3 % read as counts of
-15, 85 / 10 % as counts of 20).
+two-sided; the paper rolled out 15 reaches, 15 pushes and 20 picks, Section IV-B, so its
+Table II is 15 / 15, 13 / 15 and 17 / 20 for the score map, 4 / 15, 2 / 15, 2 / 20 for FC).
 """
 from __future__ import annotations
 
@@ -89,7 +89,7 @@ def describe(path: Path, d: dict, near_x: float | None, paper: tuple[int, int] |
                      f"{sum(o['success'] for o in near)}")
     if paper is not None:
         pk, pn = paper
-        lines.append(f"  against the paper's {pk} / {pn}: Fisher p = {fisher_two_sided(k, n, pk, pn):.3f}")
+        lines.append(f"  against the paper's {pk} / {pn}: Fisher p = {fisher_two_sided(k, n, pk, pn):.2g}")
     return lines
 
 
@@ -104,7 +104,7 @@ def paired(a: tuple[Path, dict], b: tuple[Path, dict]) -> str | None:
     ka, kb = sum(sa[s] for s in common), sum(sb[s] for s in common)
     p = binom_two_sided(only_a, only_a + only_b)
     return (f"{a[0].name} vs {b[0].name} on {len(common)} shared layouts: {ka} against {kb} done; "
-            f"only the first {only_a}, only the second {only_b}, McNemar exact p = {p:.3f}")
+            f"only the first {only_a}, only the second {only_b}, McNemar exact p = {p:.2g}")
 
 
 def count(text: str) -> tuple[int, int]:

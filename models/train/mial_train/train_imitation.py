@@ -30,7 +30,7 @@ import torch
 import torch.nn.functional as F
 
 from . import loop, recipe
-from .augment import occlude, occlude_at, shift_by_cells, shift_scene, shift_table
+from .augment import mirror_scene, occlude, occlude_at, shift_by_cells, shift_scene, shift_table
 from .bundle import read_policy, read_trunk, write_bundle
 from .loop import (Batch, add_live_range_args, add_loop_args, entropy_floor_penalty, level_cap_penalty,
                    live_range_penalty, peak_up_penalty, skewness)
@@ -54,6 +54,36 @@ class NormalisedPolicy(Policy):
 
     def forward(self, f, c, prev):
         return super().forward((f - 0.5) / 0.25, (c - self.c_mean) / self.c_std, prev)
+
+
+class RelativePolicy(NormalisedPolicy):
+    """`--policy-input relative` (beyond the paper): the first layer sees f minus the point of
+    the image straight below the tip (the camera's calibration, meta.json's view_mm, fixed
+    inside the graph) in place of f, with c as before. The pair is an invertible linear map of
+    (f, c), so the policy can express what the paper's can and the bundle's contract is
+    unchanged; what changes is which function 135 frames pick: the expert's moves depend on
+    the target relative to the tip, and with that difference as an input a move the
+    demonstrations made from one place is the same input from another."""
+
+    def __init__(self, mean, std, view: dict):
+        super().__init__(mean, std)
+        # c is cm; unit image coordinates u (across, from y_left) and v (down, from x_far)
+        du, dv = view["y_right"] - view["y_left"], view["x_near"] - view["x_far"]
+        self.register_buffer("tip_scale", torch.tensor([10.0 / du, 10.0 / dv]))
+        self.register_buffer("tip_origin", torch.tensor([view["y_left"] / du, view["x_far"] / dv]))
+
+    def forward(self, f, c, prev):
+        tip = c[:, [1, 0]] * self.tip_scale - self.tip_origin
+        return Policy.forward(self, (f - tip) / 0.25, (c - self.c_mean) / self.c_std, prev)
+
+
+def new_policy(a, mean, std, meta) -> NormalisedPolicy:
+    """The policy `--policy-input` asks for, standardised by the demonstrations' state."""
+    if a.policy_input == "relative":
+        if "view_mm" not in meta:
+            sys.exit(f"--policy-input relative: {a.data} has no camera calibration (meta.json view_mm)")
+        return RelativePolicy(mean, std, meta["view_mm"])
+    return NormalisedPolicy(mean, std)
 
 
 def load(data: Path):
@@ -143,16 +173,16 @@ def head_accuracy(policy, fs, c, cls, prev) -> list[float]:
 
 
 def fit_policy(policy, fs, c, cls, prev, steps: int, lr: float, tag: str,
-               view: dict | None = None, shift_mm: float = 0.0, seed: int = 0) -> None:
+               view: dict | None = None, shift_mm: float = 0.0, seed: int = 0, mirror: bool = False) -> None:
     opt = torch.optim.Adam(policy.parameters(), lr=lr)
     gen = torch.Generator().manual_seed(seed)
     policy.train()
     for step in range(1, steps + 1):
+        f1, c1, cls1, prev1 = mirror_scene(fs, c, cls, prev, view, gen) if mirror else (fs, c, cls, prev)
         if shift_mm > 0:
-            logits = policy(*shift_scene(fs, c, view, shift_mm, gen), prev)
-        else:
-            logits = policy(fs, c, prev)
-        loss = heads_loss(logits, cls)
+            f1, c1 = shift_scene(f1, c1, view, shift_mm, gen)
+        logits = policy(f1, c1, prev1)
+        loss = heads_loss(logits, cls1)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -167,11 +197,11 @@ def fit_policies(a, policy, fs, c, cls, prev, meta, tag):
     members = [policy]
     for k in range(1, a.policy_ensemble):
         torch.manual_seed(a.seed + k)
-        members.append(NormalisedPolicy(policy.c_mean, policy.c_std))
+        members.append(new_policy(a, policy.c_mean, policy.c_std, meta))
     for k, member in enumerate(members):
         name = tag if a.policy_ensemble == 1 else f"{tag} member {k + 1}/{a.policy_ensemble}"
         fit_policy(member, fs, c, cls, prev, a.policy_steps, a.lr_policy, name,
-                   view=meta["view_mm"], shift_mm=a.policy_shift, seed=a.seed + k)
+                   view=meta["view_mm"], shift_mm=a.policy_shift, seed=a.seed + k, mirror=a.policy_mirror)
     return policy if len(members) == 1 else PolicyEnsemble(members).eval()
 
 
@@ -291,6 +321,14 @@ def parser() -> argparse.ArgumentParser:
                          "others fresh) and export their mixture as one policy.onnx (beyond the paper; 1: off). "
                          "Measured on reach, K = 5: no gain (docs/experiments/table2.md)")
     ap.add_argument("--lr-policy", type=float, default=3e-3, help="Adam lr of the --policy-steps stage")
+    ap.add_argument("--policy-input", choices=["absolute", "relative"], default="absolute",
+                    help="what the policy's first layer sees beside the state: f (absolute, the paper) or f "
+                         "minus the image point below the tip (relative, beyond the paper; needs the camera's "
+                         "calibration, meta.json view_mm; same bundle contract)")
+    ap.add_argument("--policy-mirror", action=argparse.BooleanOptionalAction, default=False,
+                    help="--policy-steps sees half the frames mirrored about the camera's centre line (f across, "
+                         "the tip's y and dy reversed; beyond the paper). Only for a task symmetric about that "
+                         "line: reach, not push or pick-place")
     ap.add_argument("--policy-shift", type=float, default=0.0, metavar="MM",
                     help="--policy-steps sees each frame with the table moved by up to MM (needs the "
                          "camera's calibration, meta.json view_mm; 0: off)")
@@ -385,6 +423,9 @@ def main(argv=None) -> int:
     trunk, loc, reg = build(a, h, w)
     if a.sharpen != 1.0 and (a.vision_from is None or loc is None or not a.sharpen > 0):
         sys.exit(f"--sharpen {a.sharpen}: a positive factor, and only with --vision-from of a score-map bundle")
+    if a.policy_mirror and meta.get("task") != "reach":
+        sys.exit(f"--policy-mirror: {a.data} is {meta.get('task')!r} demonstrations; only reach is symmetric "
+                 "about the camera's centre line (push sweeps toward one edge, pick-and-place drops at one)")
     if a.vision_from is not None:
         a.vision_from = recipe.in_repository(a.vision_from)  # resolved once: loaded and recorded
         read_trunk(trunk, loc, a.vision_from)
@@ -392,7 +433,7 @@ def main(argv=None) -> int:
             with torch.no_grad():  # both terms of the logits: the order's margins grow with g's contrast
                 loc.conv.weight.mul_(a.sharpen)
                 loc.score_weight.mul_(a.sharpen)
-    policy = NormalisedPolicy(c.mean(dim=0), c.std(dim=0).clamp(min=1e-3))
+    policy = new_policy(a, c.mean(dim=0), c.std(dim=0).clamp(min=1e-3), meta)
     if a.policy_from is not None:
         a.policy_from = recipe.in_repository(a.policy_from)
         read_policy(policy, a.policy_from)
@@ -532,7 +573,8 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                 **({"policy_also": recipe.relative(a.policy_also)} if a.policy_also else {}), **({"sharpen": a.sharpen} if a.sharpen != 1.0 else {}),
                 **({"approach_only": True} if a.approach_only else {}), "lr_policy_e2e": a.lr_policy_e2e, "kept_step": kept_step, "trained": True,
                 "seconds": round(time.time() - t0), "train_head_accuracy": fit, "policy_steps": a.policy_steps, "policy_ensemble": a.policy_ensemble,
-                "policy_shift_mm": a.policy_shift,
+                "policy_shift_mm": a.policy_shift, **({"policy_input": a.policy_input} if a.policy_input != "absolute" else {}),
+                **({"policy_mirror": True} if a.policy_mirror else {}),
                 **({f"val_{k}": v for k, v in val.items()} if val else {}), "torch": torch.__version__})
     print(f"wrote {a.out} in {time.time() - t0:.0f}s")
 

@@ -1,0 +1,74 @@
+"""The reach policy stage's two input changes, checked against what they claim:
+
+    cd models/train && VENV/bin/python tests/policy_stage_check.py
+
+- `mirror_scene`: a mirrored frame is the frame of the mirrored table. The reference is the
+  expert's own rule for dy (toward the target's y, within half a step: 0; sim/task.rs),
+  applied to a target and a tip placed at random and to their mirror images: the mirrored
+  frame's f, tip and dy must be those of the mirrored placement.
+- `RelativePolicy`: the point below the tip, in unit image coordinates, is where the camera
+  (sim/camera.rs: u from y_left to y_right, v from x_far to x_near) draws an object at the
+  tip's x, y; with f on that point the policy's first layer sees 0 for f.
+
+Exits non-zero naming the first mismatch.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from mial_train.augment import mirror_scene  # noqa: E402
+from mial_train.train_imitation import RelativePolicy  # noqa: E402
+
+VIEW = {"x_near": 0.0, "x_far": 370.0, "y_left": 185.0, "y_right": -185.0}  # sim/task.rs TASK_VIEW
+STEP_MM = 10.0
+
+
+def pixel(x_mm, y_mm):
+    return ((y_mm - VIEW["y_left"]) / (VIEW["y_right"] - VIEW["y_left"]),
+            (x_mm - VIEW["x_far"]) / (VIEW["x_near"] - VIEW["x_far"]))
+
+
+def expert_dy(target_y, tip_y):
+    d = target_y - tip_y
+    return torch.where(d > STEP_MM / 2, 1, torch.where(d < -STEP_MM / 2, -1, 0))
+
+
+def main() -> int:
+    g = torch.Generator().manual_seed(0)
+    n = 512
+    tx, ty = torch.rand(n, generator=g) * 150 + 140, torch.rand(n, generator=g) * 260 - 130
+    px, py = torch.rand(n, generator=g) * 180 + 120, torch.rand(n, generator=g) * 360 - 195
+    f = torch.stack(pixel(tx, ty), dim=1)
+    c = torch.stack([px / 10, py / 10, torch.full((n,), 6.0), torch.zeros(n)], dim=1)
+    cls = torch.stack([torch.ones(n, dtype=torch.long), expert_dy(ty, py) + 1, torch.ones(n, dtype=torch.long),
+                       torch.zeros(n, dtype=torch.long)], dim=1)
+    prev = torch.zeros(n, 11)
+    prev[torch.arange(n), 3 + cls[:, 1]] = 1.0
+    f2, c2, cls2, prev2 = mirror_scene(f, c, cls, prev, VIEW, torch.Generator().manual_seed(1))
+    moved = (c2[:, 1] != c[:, 1]) | (f2[:, 0] != f[:, 0])
+    if not 0.4 < moved.float().mean() < 0.6:
+        print(f"FAIL mirror_scene mirrored {moved.float().mean():.2f} of the frames, not about half")
+        return 1
+    my, mpy = torch.where(moved, -ty, ty), torch.where(moved, -py, py)  # the mirrored placement
+    checks = {"f": (f2, torch.stack(pixel(tx, my), dim=1)), "tip y": (c2[:, 1], mpy / 10),
+              "dy": (cls2[:, 1], expert_dy(my, mpy) + 1), "prev dy": (prev2[:, 3:6].argmax(1), cls2[:, 1])}
+    for name, (got, want) in checks.items():
+        if not torch.allclose(got.float(), want.float(), atol=1e-5):
+            print(f"FAIL mirror_scene: {name} is not the mirrored table's")
+            return 1
+    policy = RelativePolicy(torch.zeros(4), torch.ones(4), VIEW)
+    tip = c[:, [1, 0]] * policy.tip_scale - policy.tip_origin
+    want = torch.stack(pixel(px, py), dim=1)
+    if not torch.allclose(tip, want, atol=1e-6):
+        print(f"FAIL RelativePolicy: the point below the tip is off by {float((tip - want).abs().max()):.2e}")
+        return 1
+    print("ok: mirror_scene is the mirrored table; RelativePolicy's tip point is the camera's")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
