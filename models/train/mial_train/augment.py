@@ -40,18 +40,19 @@ def translate(x: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def mirror_scene(fs, c, cls, prev, view: dict, gen):
+def mirror_scene(fs, c, cls, prev, view: dict, gen, f_centre: float = 0.5):
     """Half the frames seen in the mirror of the table's centre line (the camera's middle
     column, y = (y_left + y_right) / 2): f across the image, the tip's y and the demonstrated
     dy reversed, the teacher-forced dy slots of `prev` with them. Valid only where the task is
     symmetric about that line -- reach; push sweeps toward one edge and pick-and-place drops at
     one, so neither is. f's constant offset across the image (under 0.02 of the image on the
     reach network, table2.md) flips with it: the mirrored frames mark the apple that far
-    from where the plain ones do."""
+    from where the plain ones do, unless `f_centre` is where f sits for an apple on the centre
+    line (0.5 plus that offset; `--mirror-about f`)."""
     m = torch.rand(len(fs), generator=gen) < 0.5
     centre_cm = (view["y_left"] + view["y_right"]) / 20.0
     f2, c2, cls2, prev2 = fs.clone(), c.clone(), cls.clone(), prev.clone()
-    f2[m, 0] = 1.0 - f2[m, 0]
+    f2[m, 0] = 2.0 * f_centre - f2[m, 0]
     c2[m, 1] = 2.0 * centre_cm - c2[m, 1]
     cls2[m, 1] = 2 - cls2[m, 1]  # dy classes -1, 0, +1 -> +1, 0, -1
     prev2[m, 3:6] = prev2[m, 3:6].flip(1)  # the dy head's one-hot slots (model.HEAD_SIZES)

@@ -77,6 +77,33 @@ class RelativePolicy(NormalisedPolicy):
         return Policy.forward(self, (f - tip) / 0.25, (c - self.c_mean) / self.c_std, prev)
 
 
+# The largest offset across the image (unit image coordinates) `--policy-mirror` accepts: the
+# mirror flips f's offset, so mirrored frames mark the apple twice as far from where the plain
+# ones do; at 0.04 that is 30 mm, beyond the 2 cm reach asks for.
+MIRROR_OFFSET_LIMIT = 0.04
+
+
+def mirror_offset(fs, c, episode, view: dict, about: str, data) -> float:
+    """f's offset across the image, for `--policy-mirror`; with `--mirror-about camera`, refuses
+    a network whose f sits farther than MIRROR_OFFSET_LIMIT off its apple across the image. The
+    offset is read from the demonstrations alone: at each episode's last frame the expert's tip
+    is over its target (within the task's 2 cm), so the median of f minus the image point below
+    the tip estimates it (the committed reach network: -0.025 there, -0.014 against the
+    simulator's positions; a network at -0.065 there, -0.052, rolled out 49.5 % mirrored,
+    docs/experiments/table2.md "Four hundred fresh layouts")."""
+    last = torch.as_tensor(np.r_[np.nonzero(np.diff(episode))[0], len(episode) - 1])
+    tip_u = (c[last, 1] * 10.0 - view["y_left"]) / (view["y_right"] - view["y_left"])
+    offset = float((fs[last, 0] - tip_u).median())
+    print(f"--policy-mirror: f's offset across the image, from the demonstrations' last frames: {offset:+.3f}",
+          flush=True)
+    if about == "camera" and abs(offset) > MIRROR_OFFSET_LIMIT:
+        sys.exit(f"--policy-mirror: on {data} this network's f sits {offset:+.3f} of the image across from the "
+                 f"tip at the demonstrations' end (limit {MIRROR_OFFSET_LIMIT}); mirrored about the camera's "
+                 "centre line, frames would mark the apple twice that far off. Mirror about f's own line "
+                 "(--mirror-about f) or leave the mirror off")
+    return offset
+
+
 def new_policy(a, mean, std, meta) -> NormalisedPolicy:
     """The policy `--policy-input` asks for, standardised by the demonstrations' state."""
     if a.policy_input == "relative":
@@ -173,12 +200,12 @@ def head_accuracy(policy, fs, c, cls, prev) -> list[float]:
 
 
 def fit_policy(policy, fs, c, cls, prev, steps: int, lr: float, tag: str,
-               view: dict | None = None, shift_mm: float = 0.0, seed: int = 0, mirror: bool = False) -> None:
+               view: dict | None = None, shift_mm: float = 0.0, seed: int = 0, mirror: float | None = None) -> None:
     opt = torch.optim.Adam(policy.parameters(), lr=lr)
     gen = torch.Generator().manual_seed(seed)
     policy.train()
     for step in range(1, steps + 1):
-        f1, c1, cls1, prev1 = mirror_scene(fs, c, cls, prev, view, gen) if mirror else (fs, c, cls, prev)
+        f1, c1, cls1, prev1 = (fs, c, cls, prev) if mirror is None else mirror_scene(fs, c, cls, prev, view, gen, mirror)
         if shift_mm > 0:
             f1, c1 = shift_scene(f1, c1, view, shift_mm, gen)
         logits = policy(f1, c1, prev1)
@@ -201,7 +228,8 @@ def fit_policies(a, policy, fs, c, cls, prev, meta, tag):
     for k, member in enumerate(members):
         name = tag if a.policy_ensemble == 1 else f"{tag} member {k + 1}/{a.policy_ensemble}"
         fit_policy(member, fs, c, cls, prev, a.policy_steps, a.lr_policy, name,
-                   view=meta["view_mm"], shift_mm=a.policy_shift, seed=a.seed + k, mirror=a.policy_mirror)
+                   view=meta["view_mm"], shift_mm=a.policy_shift, seed=a.seed + k,
+                   mirror=a.mirror_f_centre if a.policy_mirror else None)
     return policy if len(members) == 1 else PolicyEnsemble(members).eval()
 
 
@@ -329,6 +357,10 @@ def parser() -> argparse.ArgumentParser:
                     help="--policy-steps sees half the frames mirrored about the camera's centre line (f across, "
                          "the tip's y and dy reversed; beyond the paper). Only for a task symmetric about that "
                          "line: reach, not push or pick-place")
+    ap.add_argument("--mirror-about", choices=["camera", "f"], default="camera",
+                    help="--policy-mirror's line for f: the camera's centre column (camera; refused when f sits "
+                         "more than 0.04 of the image off its apple across, read from the demonstrations' last "
+                         "frames), or where this network's f marks that line (f: 0.5 plus that offset)")
     ap.add_argument("--policy-shift", type=float, default=0.0, metavar="MM",
                     help="--policy-steps sees each frame with the table moved by up to MM (needs the "
                          "camera's calibration, meta.json view_mm; 0: off)")
@@ -533,6 +565,10 @@ def main(argv=None) -> int:
     vision = Vision(trunk, reg).eval()
     policy.eval()
     fs = locate(vision, loc, x)
+    a.mirror_f_centre = 0.5
+    if a.policy_steps > 0 and a.policy_mirror:
+        offset = mirror_offset(fs, c, episode, meta["view_mm"], a.mirror_about, a.data)
+        a.mirror_f_centre += offset if a.mirror_about == "f" else 0.0
     if a.policy_steps > 0:
         policy = fit_policies(a, policy, *policy_frames(a, vision, loc, (fs, c, cls, prev), meta), meta, tag)
     export(a, argv, vision, loc, policy, (x, c, cls, raw, states, meta, n_eps), held_out, fs, prev,
@@ -574,7 +610,8 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                 **({"approach_only": True} if a.approach_only else {}), "lr_policy_e2e": a.lr_policy_e2e, "kept_step": kept_step, "trained": True,
                 "seconds": round(time.time() - t0), "train_head_accuracy": fit, "policy_steps": a.policy_steps, "policy_ensemble": a.policy_ensemble,
                 "policy_shift_mm": a.policy_shift, **({"policy_input": a.policy_input} if a.policy_input != "absolute" else {}),
-                **({"policy_mirror": True} if a.policy_mirror else {}),
+                **({"policy_mirror": True, "mirror_about": a.mirror_about, "mirror_f_centre": a.mirror_f_centre}
+                   if a.policy_mirror else {}),
                 **({f"val_{k}": v for k, v in val.items()} if val else {}), "torch": torch.__version__})
     print(f"wrote {a.out} in {time.time() - t0:.0f}s")
 

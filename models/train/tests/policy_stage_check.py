@@ -2,7 +2,8 @@
 
     cd models/train && VENV/bin/python tests/policy_stage_check.py
 
-- `mirror_scene`: a mirrored frame is the frame of the mirrored table. The reference is the
+- `mirror_scene`: a mirrored frame is the frame of the mirrored table (and, mirrored about
+  f's own line, of a network whose f sits off its apple). The reference is the
   expert's own rule for dy (toward the target's y, within half a step: 0; sim/task.rs),
   applied to a target and a tip placed at random and to their mirror images: the mirrored
   frame's f, tip and dy must be those of the mirrored placement.
@@ -60,6 +61,13 @@ def main() -> int:
         if not torch.allclose(got.float(), want.float(), atol=1e-5):
             print(f"FAIL mirror_scene: {name} is not the mirrored table's")
             return 1
+    # A network whose f sits `off` across from its apple, mirrored about its own line (0.5 + off):
+    # the mirrored frame's f must sit `off` from the mirrored apple too (--mirror-about f).
+    off = -0.05
+    f3, *_ = mirror_scene(f + torch.tensor([off, 0.0]), c, cls, prev, VIEW, torch.Generator().manual_seed(1), 0.5 + off)
+    if not torch.allclose(f3, torch.stack(pixel(tx, my), dim=1) + torch.tensor([off, 0.0]), atol=1e-5):
+        print("FAIL mirror_scene about f's own line: the offset does not stay with the mirrored apple")
+        return 1
     policy = RelativePolicy(torch.zeros(4), torch.ones(4), VIEW)
     tip = c[:, [1, 0]] * policy.tip_scale - policy.tip_origin
     want = torch.stack(pixel(px, py), dim=1)
