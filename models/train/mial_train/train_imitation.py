@@ -455,6 +455,9 @@ def main(argv=None) -> int:
     trunk, loc, reg = build(a, h, w)
     if a.sharpen != 1.0 and (a.vision_from is None or loc is None or not a.sharpen > 0):
         sys.exit(f"--sharpen {a.sharpen}: a positive factor, and only with --vision-from of a score-map bundle")
+    if a.policy_mirror and a.policy_also is not None:
+        sys.exit("--policy-mirror with --policy-also: the other recording's frames would be mirrored too, and "
+                 "only reach is symmetric; use one or the other")
     if a.policy_mirror and meta.get("task") != "reach":
         sys.exit(f"--policy-mirror: {a.data} is {meta.get('task')!r} demonstrations; only reach is symmetric "
                  "about the camera's centre line (push sweeps toward one edge, pick-and-place drops at one)")
