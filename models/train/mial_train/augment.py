@@ -40,6 +40,19 @@ def translate(x: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
     return out
 
 
+def calibration(view: dict):
+    """The camera's affine map from the tip's (x, y), cm, to the unit image point below it
+    (u across from y_left, v down from x_far; sim/camera.rs): (u, v) = c[:, [1, 0]] * scale - origin."""
+    du, dv = view["y_right"] - view["y_left"], view["x_near"] - view["x_far"]
+    return torch.tensor([10.0 / du, 10.0 / dv]), torch.tensor([view["y_left"] / du, view["x_far"] / dv])
+
+
+def tip_point(c, view: dict):
+    """The unit image point below each frame's tip (`calibration`)."""
+    scale, origin = calibration(view)
+    return c[:, [1, 0]] * scale - origin
+
+
 def mirror_scene(fs, c, cls, prev, view: dict, gen, f_centre: float = 0.5):
     """Half the frames seen in the mirror of the table's centre line (the camera's middle
     column, y = (y_left + y_right) / 2): f across the image, the tip's y and the demonstrated

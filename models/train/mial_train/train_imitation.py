@@ -30,7 +30,7 @@ import torch
 import torch.nn.functional as F
 
 from . import loop, recipe
-from .augment import mirror_scene, occlude, occlude_at, shift_by_cells, shift_scene, shift_table
+from .augment import calibration, mirror_scene, occlude, occlude_at, shift_by_cells, shift_scene, shift_table, tip_point
 from .bundle import read_policy, read_trunk, write_bundle
 from .loop import (Batch, add_live_range_args, add_loop_args, entropy_floor_penalty, level_cap_penalty,
                    live_range_penalty, peak_up_penalty, skewness)
@@ -67,10 +67,9 @@ class RelativePolicy(NormalisedPolicy):
 
     def __init__(self, mean, std, view: dict):
         super().__init__(mean, std)
-        # c is cm; unit image coordinates u (across, from y_left) and v (down, from x_far)
-        du, dv = view["y_right"] - view["y_left"], view["x_near"] - view["x_far"]
-        self.register_buffer("tip_scale", torch.tensor([10.0 / du, 10.0 / dv]))
-        self.register_buffer("tip_origin", torch.tensor([view["y_left"] / du, view["x_far"] / dv]))
+        scale, origin = calibration(view)  # fixed inside the graph, so the contract stays (f, c, prev)
+        self.register_buffer("tip_scale", scale)
+        self.register_buffer("tip_origin", origin)
 
     def forward(self, f, c, prev):
         tip = c[:, [1, 0]] * self.tip_scale - self.tip_origin
@@ -92,8 +91,7 @@ def mirror_offset(fs, c, episode, view: dict, about: str, data) -> float:
     simulator's positions; a network at -0.065 there, -0.052, rolled out 49.5 % mirrored,
     docs/experiments/table2.md "Four hundred fresh layouts")."""
     last = torch.as_tensor(np.r_[np.nonzero(np.diff(episode))[0], len(episode) - 1])
-    tip_u = (c[last, 1] * 10.0 - view["y_left"]) / (view["y_right"] - view["y_left"])
-    offset = float((fs[last, 0] - tip_u).median())
+    offset = float((fs[last, 0] - tip_point(c[last], view)[:, 0]).median())
     print(f"--policy-mirror: f's offset across the image, from the demonstrations' last frames: {offset:+.3f}",
           flush=True)
     if about == "camera" and abs(offset) > MIRROR_OFFSET_LIMIT:
