@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use mial::bundle::{Bundle, BundleError, Manifest};
+use mial::bundle::{Bundle, BundleError, LocalizationSpec, Manifest};
 use mial::config::Profile;
 use mial::rig::{Rig, RigError};
 use mial::swap::SwapError;
@@ -162,6 +162,31 @@ fn files_larger_than_mial_reads_are_refused_before_reading() {
     f.set_len(mial::bundle::MAX_FILE_BYTES + 1).unwrap();
     let e = Bundle::open(&s.dir).unwrap_err();
     assert!(matches!(e, BundleError::TooLarge { ref file, .. } if file == "vision.onnx"), "{e}");
+}
+
+#[test]
+fn a_refine_window_out_of_bounds_or_half_given_is_refused_naming_its_field() {
+    let score = "score_weight = -8.0";
+    let cases = [
+        ("refine_radius = 0\nrefine_weights = [3.0]", "localization.refine_radius"),
+        ("refine_radius = 99\nrefine_weights = [3.0]", "localization.refine_radius"),
+        ("refine_radius = 2\nrefine_weights = [nan]", "localization.refine_weights"),
+        ("refine_radius = 2\nrefine_weights = [3.0, 1.0]", "localization.refine_weights"),
+        ("refine_radius = 2", "localization.refine_weights"),
+        ("refine_weights = [3.0]", "localization.refine_radius"),
+    ];
+    for (extra, field) in cases {
+        let s = Scratch::of("parity-score");
+        s.edit_manifest(score, &format!("{score}\n{extra}"));
+        let e = Manifest::load(&s.dir).unwrap_err().to_string();
+        assert!(e.contains(field), "{extra}: {e}");
+    }
+    // Well formed, the same bundle loads with the window.
+    let s = Scratch::of("parity-score");
+    s.edit_manifest(score, &format!("{score}\nrefine_radius = 2\nrefine_weights = [3.0]"));
+    let m = Manifest::load(&s.dir).unwrap();
+    let LocalizationSpec::SpatialSoftmax(spec) = m.localization else { panic!("parity-score is a spatial softmax") };
+    assert_eq!(spec.refine.map(|r| r.radius), Some(2));
 }
 
 #[test]

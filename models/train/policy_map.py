@@ -6,6 +6,15 @@ stops and goes down at the `|` of every row; one that learned the demonstrations
 instead stops where they were. Runs policy.onnx with onnxruntime, heads in order as eq. 1.
 
     python models/train/policy_map.py BUNDLE [--x 250] [--z 60] [--f-offset-v 0]
+
+`--from-home` asks another question: with the tip where every episode starts (HOME, 220, 0,
+60 mm) and f on a target at each point of the table (20 mm grid, f's offsets added), is the
+first move the reach expert's (sim::task::Task::expert: each axis toward the target beyond
+half a 10 mm step, down only within 15 mm)? One character per point: `o` right on dx and dy,
+`x` (dx) `y` (dy) or `#` (both) wrong, `v` lowered away from the target; the count of wrong
+points closes the map. Targets the demonstrations never started toward are where it fails.
+
+    python models/train/policy_map.py BUNDLE --from-home [--f-offset-u 0] [--f-offset-v 0]
 """
 import argparse
 from pathlib import Path
@@ -14,6 +23,8 @@ import numpy as np
 import onnxruntime as ort
 
 VIEW_MM, Y_LEFT_MM = 370.0, 185.0  # src/sim/task.rs TASK_VIEW
+HOME_MM = (220.0, 0.0, 60.0)  # src/sim/task.rs HOME
+HALF_STEP_MM, DESCEND_MM = 5.0, 15.0  # half of safety.step_mm; REACH_DESCEND_MM
 
 
 def greedy(sess, f, c) -> list[int]:
@@ -28,6 +39,31 @@ def greedy(sess, f, c) -> list[int]:
     return out
 
 
+def expert_sign(d: float) -> int:
+    return 1 if d > HALF_STEP_MM else -1 if d < -HALF_STEP_MM else 0
+
+
+def from_home(sess, off_u: float, off_v: float) -> None:
+    """The map `--from-home` prints (module docstring)."""
+    c = np.array([[HOME_MM[0] / 10, HOME_MM[1] / 10, HOME_MM[2] / 10, 0.0]], np.float32)
+    ys = range(160, -161, -20)  # the image's left (y 185) first, as the camera sees it
+    print("tip at HOME (220, 0, 60) mm; rows: target x (far first), columns: target y from 160 to -160 mm")
+    wrong = total = 0
+    for x in range(340, 79, -20):
+        row = ""
+        for y in ys:
+            f = np.array([[(Y_LEFT_MM - y) / VIEW_MM + off_u, (VIEW_MM - x) / VIEW_MM + off_v]], np.float32)
+            dx, dy, dz = greedy(sess, f, c)
+            ex, ey = expert_sign(x - HOME_MM[0]), expert_sign(y - HOME_MM[1])
+            near = abs(x - HOME_MM[0]) <= DESCEND_MM and abs(y - HOME_MM[1]) <= DESCEND_MM
+            bad_x, bad_y, bad_z = dx != ex, dy != ey, dz < 0 and not near
+            row += "v" if bad_z else "#" if bad_x and bad_y else "x" if bad_x else "y" if bad_y else "o"
+            wrong += bad_x or bad_y or bad_z
+            total += 1
+        print(f"x {x:3d}  {row}")
+    print(f"wrong first move on {wrong} of {total} targets")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("bundle", type=Path)
@@ -35,8 +71,13 @@ def main() -> None:
     ap.add_argument("--z", type=float, default=60.0, help="the tip's height, mm (travel height 60)")
     ap.add_argument("--f-offset-v", type=float, default=0.0,
                     help="added to f's v: the localizer's constant offset, if it has one (table2.md)")
+    ap.add_argument("--f-offset-u", type=float, default=0.0, help="added to f's u (with --from-home)")
+    ap.add_argument("--from-home", action="store_true",
+                    help="the first move from HOME toward a target at each point of the table (docstring)")
     a = ap.parse_args()
     sess = ort.InferenceSession(str(a.bundle / "policy.onnx"))
+    if a.from_home:
+        return from_home(sess, a.f_offset_u, a.f_offset_v)
     fv = (VIEW_MM - a.x) / VIEW_MM + a.f_offset_v
     ys = range(-150, 151, 10)
     print(f"{a.bundle}: tip at x {a.x:.0f} mm, z {a.z:.0f} mm, gripper open; y from -150 to 150 mm in 10 mm steps")

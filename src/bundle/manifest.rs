@@ -10,7 +10,7 @@ use std::path::Path;
 use serde::Deserialize;
 
 use super::BundleError;
-use crate::localize::{Kernel, Localizer, Order, Prior};
+use crate::localize::{refine, Kernel, Localizer, Order, Prior, Refine};
 
 /// The newest manifest schema this runtime understands.
 pub const SCHEMA_VERSION: u32 = 1;
@@ -81,6 +81,8 @@ pub(crate) struct RawLocalization {
     pub a: Option<f32>,
     pub b: Option<f32>,
     pub score_weight: Option<f32>,
+    pub refine_radius: Option<usize>,
+    pub refine_weights: Option<Vec<f32>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -191,13 +193,16 @@ pub struct SoftmaxSpec {
     pub prior: Prior,
     /// The preference order the bundle was trained with.
     pub order: Order,
+    /// f refined inside the chosen instance's window (`refine_radius`, `refine_weights`;
+    /// beyond the paper, absent: off).
+    pub refine: Option<Refine>,
 }
 
 impl SoftmaxSpec {
     /// The localizer this spec describes, run by `kernel` (the kernels themselves know nothing
     /// of bundles: the dependency points from the bundle format down to the stage).
     pub fn localizer(&self, kernel: Kernel) -> Localizer {
-        Localizer::new(
+        let mut loc = Localizer::new(
             self.channels,
             self.height,
             self.width,
@@ -205,7 +210,9 @@ impl SoftmaxSpec {
             self.prior.clone(),
             self.order,
             kernel,
-        )
+        );
+        loc.set_refine(self.refine.clone());
+        loc
     }
 }
 
@@ -479,6 +486,7 @@ impl Manifest {
                 format!("has {} values for {channels} channels", raw.weights.len()),
             ));
         }
+        let refine = validate_refine(bundle, raw.refine_radius, raw.refine_weights, channels)?;
         let prior_name = require(bundle, "localization.prior", raw.prior)?;
         let prior = match prior_name.as_str() {
             "none" => Prior::None,
@@ -526,6 +534,32 @@ impl Manifest {
             bias: raw.bias,
             prior,
             order,
+            refine,
         }))
     }
+}
+
+/// `refine_radius` and `refine_weights`: both or neither, a radius of 1 to MAX_RADIUS cells,
+/// one finite weight per channel.
+fn validate_refine(
+    bundle: &Path,
+    radius: Option<usize>,
+    weights: Option<Vec<f32>>,
+    channels: usize,
+) -> Result<Option<Refine>, BundleError> {
+    let (radius, weights) = match (radius, weights) {
+        (None, None) => return Ok(None),
+        (Some(r), Some(w)) => (r, w),
+        (Some(_), None) => return require(bundle, "localization.refine_weights", None),
+        (None, Some(_)) => return require(bundle, "localization.refine_radius", None),
+    };
+    if !(1..=refine::MAX_RADIUS).contains(&radius) {
+        let why = format!("is {radius}; allowed 1 to {} cells", refine::MAX_RADIUS);
+        return Err(invalid(bundle, "localization.refine_radius", why));
+    }
+    if weights.len() != channels || !weights.iter().all(|v| v.is_finite()) {
+        let why = format!("needs {channels} finite values (one per channel), has {:?}", weights);
+        return Err(invalid(bundle, "localization.refine_weights", why));
+    }
+    Ok(Some(Refine { radius, weights }))
 }

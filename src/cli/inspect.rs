@@ -89,6 +89,10 @@ pub fn run(dir: &Path, json: bool, out: &mut impl Write) -> Result<(), CliError>
                 Prior::Score { weight } => format!("score (weight {weight}, order {})", s.order.name()),
             };
             writeln!(out, "          prior {prior}; kernel {}", kernel.name())?;
+            if let Some(r) = &s.refine {
+                let side = 2 * r.radius + 1;
+                writeln!(out, "          f refined in the {side}×{side} cells around it, weights {:?}", r.weights)?;
+            }
         }
         LocalizationSpec::Regression { method } => writeln!(out, "localize  regression inside vision.onnx ({method})")?,
     }

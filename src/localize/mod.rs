@@ -14,6 +14,7 @@
 #[cfg(target_arch = "aarch64")]
 mod aarch64_neon;
 pub mod reference;
+pub mod refine;
 mod vector;
 #[cfg(target_arch = "x86_64")]
 mod x86_avx2;
@@ -21,6 +22,8 @@ mod x86_avx2;
 mod x86_avx512;
 
 use std::sync::OnceLock;
+
+pub use refine::Refine;
 
 /// The positional prior appended to g before the 1×1 bottleneck.
 #[derive(Debug, Clone, PartialEq)]
@@ -328,6 +331,7 @@ pub struct Localizer {
     tables: CellTables,
     heat: Vec<f32>,
     kernel: Kernel,
+    refine: Option<Refine>,
 }
 
 impl Localizer {
@@ -345,7 +349,16 @@ impl Localizer {
         let grid = Grid::new(height, width);
         let tables = CellTables::new(&grid, &prior, order);
         let heat = vec![0.0; grid.cells()];
-        Localizer { grid, prior, order, weights, tables, heat, kernel }
+        Localizer { grid, prior, order, weights, tables, heat, kernel, refine: None }
+    }
+
+    /// Refines f inside the chosen instance's window after the softmax ([`Refine`]; default:
+    /// none, the paper's f).
+    pub fn set_refine(&mut self, refine: Option<Refine>) {
+        if let Some(r) = &refine {
+            assert_eq!(r.weights.len(), self.weights.len(), "one refine weight per channel");
+        }
+        self.refine = refine;
     }
 
     /// Runs the same tables through another kernel (parity runs compare them on one bundle).
@@ -373,7 +386,11 @@ impl Localizer {
         if g.len() != expected {
             return Err(FeatureMapSize { expected, got: g.len() });
         }
-        Ok(self.kernel.run(&self.grid, &self.tables, g, &self.weights, &mut self.heat))
+        let f = self.kernel.run(&self.grid, &self.tables, g, &self.weights, &mut self.heat);
+        Ok(match &self.refine {
+            Some(r) => r.apply(&self.grid, g, f),
+            None => f,
+        })
     }
 
     /// ĝ of the last [`Localizer::locate`], raster layout.

@@ -72,6 +72,26 @@ def mirror_scene(fs, c, cls, prev, view: dict, gen, f_centre: float = 0.5):
     return f2, c2, cls2, prev2
 
 
+def reverse_x(fs, c, cls, prev, view: dict, gen, f_offset_v: float = 0.0):
+    """Half the frames seen with the target's displacement from the tip along the table's x
+    reversed (`--policy-reverse-x`): f's v mirrored about the image point below the tip (plus
+    f's own offset down the image, so an f on the tip's apple stays on it), the demonstrated dx
+    and the teacher-forced dx slots of `prev` reversed, the tip where it was. Valid where the
+    expert's move along x depends only on the target relative to the tip, the same on either
+    side of it: reach (sim::task::Task::expert). Why: the demonstrations start at HOME and their
+    targets lie mostly beyond it, so a target nearer the robot than the tip is a displacement
+    the policy seldom saw (table2.md, "A target behind the tip"); this turns each far one into
+    a near one. A frame whose mirrored f would leave the image stays as it was."""
+    tip_v = tip_point(c, view)[:, 1]
+    v2 = 2.0 * (tip_v + f_offset_v) - fs[:, 1]
+    m = (torch.rand(len(fs), generator=gen) < 0.5) & (v2 >= 0.0) & (v2 <= 1.0)
+    f2, cls2, prev2 = fs.clone(), cls.clone(), prev.clone()
+    f2[m, 1] = v2[m]
+    cls2[m, 0] = 2 - cls2[m, 0]  # dx classes -1, 0, +1 -> +1, 0, -1
+    prev2[m, 0:3] = prev2[m, 0:3].flip(1)  # the dx head's one-hot slots (model.HEAD_SIZES)
+    return f2, c, cls2, prev2
+
+
 def shift_table(x, c, tgt, cells: int, cell_px: int, view: dict, gen, prob: float):
     """The image-side twin of `shift_scene`, for the end-to-end stage: each frame, with
     probability `prob`, is seen with the whole table (objects, and the arm with it) moved by a

@@ -135,6 +135,14 @@ class Localizer(nn.Module):
     # --score-warmup); both are 1 whenever the layer is exported or evaluated.
     temperature = 1.0
     score_factor = 1.0
+    # `--refine R` (beyond the paper; 0: off): f moved to the centroid of a second softmax,
+    # sum_k refine_weights[k] g_k without the prior, over the (2R+1)^2 cells around f's cell.
+    # Why: the raster score map's row step (24 raster positions, 5 logits at the paper's
+    # weight) puts nearly all of an apple's mass on its first row, so f moves by whole rows as
+    # the apple moves within one; inside the chosen instance's window no order is needed
+    # (docs/experiments/table2.md, "f to a fraction of a cell").
+    refine_radius = 0
+    refine_weights: list[float] = []
 
     def forward(self, g: torch.Tensor, return_map: bool = False):
         n = g.shape[0]
@@ -145,7 +153,25 @@ class Localizer(nn.Module):
         fx = (p.sum(dim=1) * self.xs).sum(dim=1)
         fy = (p.sum(dim=2) * self.ys).sum(dim=1)
         f = torch.stack([fx, fy], dim=1)
+        if self.refine_radius > 0:
+            f = self.refine(g, f)
         return (f, p) if return_map else f
+
+    def refine(self, g: torch.Tensor, f: torch.Tensor) -> torch.Tensor:
+        """The `refine_radius` step (above); the runtime's is localize::refine, this graph its
+        reference (localize.onnx)."""
+        n, r = g.shape[0], self.refine_radius
+        col = torch.floor(f[:, 0] * self.w).clamp(0, self.w - 1)
+        row = torch.floor(f[:, 1] * self.h).clamp(0, self.h - 1)
+        cols = torch.arange(self.w, dtype=torch.float32)
+        rows = torch.arange(self.h, dtype=torch.float32)
+        near = (((rows[None, :] - row[:, None]).abs() <= r)[:, :, None]
+                & ((cols[None, :] - col[:, None]).abs() <= r)[:, None, :])
+        wts = torch.tensor(self.refine_weights, dtype=g.dtype)
+        z = (g * wts[None, :, None, None]).sum(dim=1)
+        z = torch.where(near, z, torch.full_like(z, -1e30)).reshape(n, self.h * self.w)
+        q = torch.softmax(z, dim=1).reshape(n, self.h, self.w)
+        return torch.stack([(q.sum(dim=1) * self.xs).sum(dim=1), (q.sum(dim=2) * self.ys).sum(dim=1)], dim=1)
 
     def row_col_table(self) -> torch.Tensor:
         """The row / column one-hot weights as the H x W table they add to the logits."""
@@ -169,6 +195,8 @@ class Localizer(nn.Module):
             out["a"], out["b"] = float(w[c] * self.prior_scale), float(w[c + 1] * self.prior_scale)
         elif self.prior == "score":
             out["score_weight"] = float(self.score_weight.detach())
+        if self.refine_radius > 0:
+            out["refine_radius"], out["refine_weights"] = self.refine_radius, list(self.refine_weights)
         return out
 
 

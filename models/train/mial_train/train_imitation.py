@@ -30,7 +30,8 @@ import torch
 import torch.nn.functional as F
 
 from . import loop, recipe
-from .augment import calibration, mirror_scene, occlude, occlude_at, shift_by_cells, shift_scene, shift_table, tip_point
+from .augment import (calibration, mirror_scene, occlude, occlude_at, reverse_x, shift_by_cells, shift_scene, shift_table,
+                      tip_point)
 from .bundle import read_policy, read_trunk, write_bundle
 from .loop import (Batch, add_live_range_args, add_loop_args, entropy_floor_penalty, level_cap_penalty,
                    live_range_penalty, peak_up_penalty, skewness)
@@ -82,6 +83,24 @@ class RelativePolicy(NormalisedPolicy):
 MIRROR_OFFSET_LIMIT = 0.04
 
 
+def f_offset(fs, c, episode, view: dict, axis: int, cls=None) -> float:
+    """The median over the demonstrations' last frames of f minus the image point below the
+    tip along image axis `axis` (0: u, across; 1: v, down): where the expert ends, its tip is
+    over its target (within the task's 2 cm), so this is f's own offset from its apple. With
+    `cls`, at each episode's first frame the expert lowers on instead (within 15 mm of its
+    target on both axes), before the gripper comes down over the apple and drags f with it
+    (down the image: 0.057 at the last frames, 0.045 at the first lowering frame on the
+    committed reach network, whose f sits 0.043 below its apples while it approaches)."""
+    if cls is None:
+        at = np.r_[np.nonzero(np.diff(episode))[0], len(episode) - 1]
+    else:
+        down = (cls[:, 2] == DZ_DOWN).numpy()
+        at = np.array([np.nonzero((episode == e) & down)[0][0] for e in np.unique(episode)
+                       if ((episode == e) & down).any()])
+    at = torch.as_tensor(at)
+    return float((fs[at, axis] - tip_point(c[at], view)[:, axis]).median())
+
+
 def mirror_offset(fs, c, episode, view: dict, about: str, data) -> float:
     """f's offset across the image, for `--policy-mirror`; with `--mirror-about camera`, refuses
     a network whose f sits farther than MIRROR_OFFSET_LIMIT off its apple across the image. The
@@ -90,8 +109,7 @@ def mirror_offset(fs, c, episode, view: dict, about: str, data) -> float:
     the tip estimates it (the committed reach network: -0.025 there, -0.014 against the
     simulator's positions; a network at -0.065 there, -0.052, rolled out 49.5 % mirrored,
     docs/experiments/table2.md "Four hundred fresh layouts")."""
-    last = torch.as_tensor(np.r_[np.nonzero(np.diff(episode))[0], len(episode) - 1])
-    offset = float((fs[last, 0] - tip_point(c[last], view)[:, 0]).median())
+    offset = f_offset(fs, c, episode, view, 0)
     print(f"--policy-mirror: f's offset across the image, from the demonstrations' last frames: {offset:+.3f}",
           flush=True)
     if about == "camera" and abs(offset) > MIRROR_OFFSET_LIMIT:
@@ -198,12 +216,15 @@ def head_accuracy(policy, fs, c, cls, prev) -> list[float]:
 
 
 def fit_policy(policy, fs, c, cls, prev, steps: int, lr: float, tag: str,
-               view: dict | None = None, shift_mm: float = 0.0, seed: int = 0, mirror: float | None = None) -> None:
+               view: dict | None = None, shift_mm: float = 0.0, seed: int = 0, mirror: float | None = None,
+               reverse: float | None = None) -> None:
     opt = torch.optim.Adam(policy.parameters(), lr=lr)
     gen = torch.Generator().manual_seed(seed)
     policy.train()
     for step in range(1, steps + 1):
         f1, c1, cls1, prev1 = (fs, c, cls, prev) if mirror is None else mirror_scene(fs, c, cls, prev, view, gen, mirror)
+        if reverse is not None:
+            f1, c1, cls1, prev1 = reverse_x(f1, c1, cls1, prev1, view, gen, reverse)
         if shift_mm > 0:
             f1, c1 = shift_scene(f1, c1, view, shift_mm, gen)
         logits = policy(f1, c1, prev1)
@@ -227,7 +248,8 @@ def fit_policies(a, policy, fs, c, cls, prev, meta, tag):
         name = tag if a.policy_ensemble == 1 else f"{tag} member {k + 1}/{a.policy_ensemble}"
         fit_policy(member, fs, c, cls, prev, a.policy_steps, a.lr_policy, name,
                    view=meta["view_mm"], shift_mm=a.policy_shift, seed=a.seed + k,
-                   mirror=a.mirror_f_centre if a.policy_mirror else None)
+                   mirror=a.mirror_f_centre if a.policy_mirror else None,
+                   reverse=a.reverse_offset_v if a.policy_reverse_x else None)
     return policy if len(members) == 1 else PolicyEnsemble(members).eval()
 
 
@@ -243,6 +265,11 @@ def policy_frames(a, vision, loc, frames, meta):
     print(f"policy stage also on {a.policy_also}: {n2} {meta2['task']} episodes, {len(x2)} frames", flush=True)
     extra = (locate(vision, loc, x2), c2, cls2, one_hot_prev(cls2))
     return tuple(torch.cat([mine, theirs]) for mine, theirs in zip(frames, extra))
+
+
+def x_channels(loc) -> int:
+    """g's channels in the localizer's 1x1 weight (the score map adds none)."""
+    return loc.conv.weight.shape[1]
 
 
 def parser() -> argparse.ArgumentParser:
@@ -355,6 +382,11 @@ def parser() -> argparse.ArgumentParser:
                     help="--policy-steps sees half the frames mirrored about the camera's centre line (f across, "
                          "the tip's y and dy reversed; beyond the paper). Only for a task symmetric about that "
                          "line: reach, not push or pick-place")
+    ap.add_argument("--policy-reverse-x", action=argparse.BooleanOptionalAction, default=False,
+                    help="--policy-steps sees half the frames with the target's displacement from the tip along "
+                         "the table's x reversed (f's v mirrored about the point below the tip plus f's own offset, "
+                         "dx reversed; beyond the paper). Only where the expert's move along x is the same on "
+                         "either side of the tip: reach, not push or pick-place")
     ap.add_argument("--mirror-about", choices=["camera", "f"], default="camera",
                     help="--policy-mirror's line for f: the camera's centre column (camera; refused when f sits "
                          "more than 0.04 of the image off its apple across, read from the demonstrations' last "
@@ -366,6 +398,14 @@ def parser() -> argparse.ArgumentParser:
                     help="start the trunk from BUNDLE's trained vision.onnx (a score-map bundle, e.g. one "
                          "trained on another task's demonstrations of the same objects); with --steps 0 "
                          "only the policy stage trains, on that network's f")
+    ap.add_argument("--refine", type=int, default=0, metavar="R",
+                    help="export f refined to the centroid of a second softmax over g alone in the (2R+1)^2 cells "
+                         "around f's cell, and fit the policy stage on it (beyond the paper; 0: off). The score "
+                         "map's row step puts an apple's mass on its first row, so f moves by whole rows; the "
+                         "window needs no order (docs/experiments/table2.md, \"f to a fraction of a cell\")")
+    ap.add_argument("--refine-weight", type=float, default=3.0, metavar="W",
+                    help="--refine's logit scale: W times g's 1x1 weights over the largest of them (default 3: "
+                         "the apple's cells share the mass, the table's get almost none)")
     ap.add_argument("--sharpen", type=float, default=1.0, metavar="K",
                     help="with --vision-from: multiply the loaded localizer's logits (g's 1x1 weight and "
                          "the score weight) by K before the policy stage, and export them so (1: as "
@@ -459,6 +499,13 @@ def main(argv=None) -> int:
     if a.policy_mirror and meta.get("task") != "reach":
         sys.exit(f"--policy-mirror: {a.data} is {meta.get('task')!r} demonstrations; only reach is symmetric "
                  "about the camera's centre line (push sweeps toward one edge, pick-and-place drops at one)")
+    if a.refine < 0 or (a.refine > 0 and (loc is None or loc.prior != "score" or not a.refine_weight > 0)):
+        sys.exit(f"--refine {a.refine}: a radius of 1 cell or more, a positive --refine-weight, and only for the "
+                 "score map (a localizer of kind spatial-softmax with prior score)")
+    if a.policy_reverse_x and (meta.get("task") != "reach" or a.policy_also is not None):
+        sys.exit(f"--policy-reverse-x: {a.data} is {meta.get('task')!r} demonstrations{' with --policy-also' if a.policy_also else ''}; "
+                 "only reach's moves along x are the same either side of the tip (push approaches from one "
+                 "side, pick-and-place carries to a line)")
     if a.vision_from is not None:
         a.vision_from = recipe.in_repository(a.vision_from)  # resolved once: loaded and recorded
         read_trunk(trunk, loc, a.vision_from)
@@ -565,11 +612,20 @@ def main(argv=None) -> int:
     loc, reg = (m.cpu() if m is not None else None for m in (loc, reg))
     vision = Vision(trunk, reg).eval()
     policy.eval()
+    if a.refine > 0:
+        with torch.no_grad():
+            w = loc.conv.weight.flatten()[:x_channels(loc)]
+            loc.refine_radius, loc.refine_weights = a.refine, (a.refine_weight * w / w.abs().max()).tolist()
     fs = locate(vision, loc, x)
     a.mirror_f_centre = 0.5
     if a.policy_steps > 0 and a.policy_mirror:
         offset = mirror_offset(fs, c, episode, meta["view_mm"], a.mirror_about, a.data)
         a.mirror_f_centre += offset if a.mirror_about == "f" else 0.0
+    a.reverse_offset_v = 0.0
+    if a.policy_steps > 0 and a.policy_reverse_x:
+        a.reverse_offset_v = f_offset(fs, c, episode, meta["view_mm"], 1, cls)
+        print(f"--policy-reverse-x: f's offset down the image, at the demonstrations' first lowering frames: "
+              f"{a.reverse_offset_v:+.3f}", flush=True)
     if a.policy_steps > 0:
         policy = fit_policies(a, policy, *policy_frames(a, vision, loc, (fs, c, cls, prev), meta), meta, tag)
     export(a, argv, vision, loc, policy, (x, c, cls, raw, states, meta, n_eps), held_out, fs, prev,
@@ -608,11 +664,13 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                 **({"level_cap": a.level_cap, "level_weight": a.level_weight} if a.level_cap is not None else {}),
                 "vision_from": recipe.relative(a.vision_from), **({"policy_from": recipe.relative(a.policy_from)} if a.policy_from else {}),
                 **({"policy_also": recipe.relative(a.policy_also)} if a.policy_also else {}), **({"sharpen": a.sharpen} if a.sharpen != 1.0 else {}),
+                **({"refine": a.refine, "refine_weight": a.refine_weight} if a.refine > 0 else {}),
                 **({"approach_only": True} if a.approach_only else {}), "lr_policy_e2e": a.lr_policy_e2e, "kept_step": kept_step, "trained": True,
                 "seconds": round(time.time() - t0), "train_head_accuracy": fit, "policy_steps": a.policy_steps, "policy_ensemble": a.policy_ensemble,
                 "policy_shift_mm": a.policy_shift, **({"policy_input": a.policy_input} if a.policy_input != "absolute" else {}),
                 **({"policy_mirror": True, "mirror_about": a.mirror_about, "mirror_f_centre": a.mirror_f_centre}
                    if a.policy_mirror else {}),
+                **({"policy_reverse_x": True, "reverse_offset_v": a.reverse_offset_v} if a.policy_reverse_x else {}),
                 **({f"val_{k}": v for k, v in val.items()} if val else {}), "torch": torch.__version__})
     print(f"wrote {a.out} in {time.time() - t0:.0f}s")
 

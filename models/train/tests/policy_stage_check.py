@@ -7,6 +7,9 @@
   expert's own rule for dy (toward the target's y, within half a step: 0; sim/task.rs),
   applied to a target and a tip placed at random and to their mirror images: the mirrored
   frame's f, tip and dy must be those of the mirrored placement.
+- `reverse_x`: a reversed frame is the frame of the target reflected about the tip along
+  the table's x (f's v, and dx by the expert's rule for it), also for a network whose f sits
+  off its apple down the image; frames whose reflection would leave the image stay.
 - `RelativePolicy`: the point below the tip, in unit image coordinates, is where the camera
   (sim/camera.rs: u from y_left to y_right, v from x_far to x_near) draws an object at the
   tip's x, y; with f on that point the policy's first layer sees 0 for f.
@@ -21,7 +24,7 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from mial_train.augment import mirror_scene  # noqa: E402
+from mial_train.augment import mirror_scene, reverse_x  # noqa: E402
 from mial_train.train_imitation import RelativePolicy  # noqa: E402
 
 VIEW = {"x_near": 0.0, "x_far": 370.0, "y_left": 185.0, "y_right": -185.0}  # sim/task.rs TASK_VIEW
@@ -36,6 +39,32 @@ def pixel(x_mm, y_mm):
 def expert_dy(target_y, tip_y):
     d = target_y - tip_y
     return torch.where(d > STEP_MM / 2, 1, torch.where(d < -STEP_MM / 2, -1, 0))
+
+
+def check_reverse_x(tx, ty, px, c, cls, prev) -> int:
+    """`reverse_x` against the reflected placement (module docstring); the expert's dx rule is
+    the dy rule's along x."""
+    for off in (0.0, 0.04):
+        f = torch.stack(pixel(tx, ty), dim=1) + torch.tensor([0.0, off])
+        cls_x = cls.clone()
+        cls_x[:, 0] = expert_dy(tx, px) + 1
+        prev_x = torch.zeros_like(prev)
+        prev_x[torch.arange(len(f)), cls_x[:, 0]] = 1.0
+        f2, c2, cls2, prev2 = reverse_x(f, c, cls_x, prev_x, VIEW, torch.Generator().manual_seed(2), off)
+        moved = f2[:, 1] != f[:, 1]
+        rx = torch.where(moved, 2 * px - tx, tx)  # the reflected placement
+        v = pixel(rx, ty)[1] + off  # where the reflected target's f lies down the image
+        inside = (v >= 0.0) & (v <= 1.0)
+        if not (moved <= inside).all() or not 0.25 < moved.float().mean() < 0.6 or not torch.equal(c2, c):
+            print(f"FAIL reverse_x (offset {off}): reversed {moved.float().mean():.2f}, some off the image or the tip moved")
+            return 1
+        want = {"f": torch.stack(pixel(rx, ty), dim=1) + torch.tensor([0.0, off]),
+                "dx": expert_dy(rx, px) + 1, "prev dx": cls2[:, 0]}
+        for name, (got, exp) in zip(want, ((f2, want["f"]), (cls2[:, 0], want["dx"]), (prev2[:, 0:3].argmax(1), want["prev dx"]))):
+            if not torch.allclose(got.float(), exp.float(), atol=1e-5):
+                print(f"FAIL reverse_x (offset {off}): {name} is not the reflected placement's")
+                return 1
+    return 0
 
 
 def main() -> int:
@@ -68,13 +97,15 @@ def main() -> int:
     if not torch.allclose(f3, torch.stack(pixel(tx, my), dim=1) + torch.tensor([off, 0.0]), atol=1e-5):
         print("FAIL mirror_scene about f's own line: the offset does not stay with the mirrored apple")
         return 1
+    if check_reverse_x(tx, ty, px, c, cls, prev):
+        return 1
     policy = RelativePolicy(torch.zeros(4), torch.ones(4), VIEW)
     tip = c[:, [1, 0]] * policy.tip_scale - policy.tip_origin
     want = torch.stack(pixel(px, py), dim=1)
     if not torch.allclose(tip, want, atol=1e-6):
         print(f"FAIL RelativePolicy: the point below the tip is off by {float((tip - want).abs().max()):.2e}")
         return 1
-    print("ok: mirror_scene is the mirrored table; RelativePolicy's tip point is the camera's")
+    print("ok: mirror_scene is the mirrored table, reverse_x the target reflected about the tip; RelativePolicy's tip point is the camera's")
     return 0
 
 

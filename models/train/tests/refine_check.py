@@ -1,0 +1,74 @@
+"""`--refine` (Localizer.refine, exported in localize.onnx and run by mial's localize::refine)
+checked against a direct float64 loop written here from its definition: the softmax of
+sum_k r_k g_k over the (2R+1)^2 cells around the cell f falls in (floor(f * n), clamped to
+the map), clipped at the edges, and f its centroid of cell centres. Random g of 1 and 3
+channels, f anywhere including outside [0, 1] and on the edge cells; the graph itself under
+onnxruntime, an outside runtime, as well as under PyTorch.
+
+    cd models/train && VENV/bin/python tests/refine_check.py
+
+Exits non-zero naming the first mismatch.
+"""
+from __future__ import annotations
+
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from mial_train.model import Localizer  # noqa: E402
+
+
+def reference(g: np.ndarray, f: np.ndarray, r: int, wts: list[float]) -> np.ndarray:
+    _, h, w = g.shape
+    row = min(max(int(np.floor(f[1] * h)), 0), h - 1)
+    col = min(max(int(np.floor(f[0] * w)), 0), w - 1)
+    cells = [(i, j) for i in range(max(0, row - r), min(h, row + r + 1)) for j in range(max(0, col - r), min(w, col + r + 1))]
+    z = np.array([sum(wk * float(g[k, i, j]) for k, wk in enumerate(wts)) for i, j in cells])
+    p = np.exp(z - z.max())
+    p /= p.sum()
+    return np.array([sum(pk * (j + 0.5) / w for pk, (_, j) in zip(p, cells)),
+                     sum(pk * (i + 0.5) / h for pk, (i, _) in zip(p, cells))])
+
+
+def main() -> int:
+    rng = np.random.default_rng(0)
+    for channels, (h, w), r in ((1, (24, 24), 2), (3, (7, 11), 1), (1, (24, 24), 4)):
+        loc = Localizer(channels, h, w, "score")
+        loc.refine_radius, loc.refine_weights = r, list(rng.uniform(-5, 5, channels))
+        g = rng.uniform(-1, 1, (64, channels, h, w)).astype(np.float32)
+        f = rng.uniform(-0.2, 1.2, (64, 2)).astype(np.float32)
+        f[:8] = [[0.0, 0.0], [0.999, 0.999], [1.0, 1.0], [0.5, 0.0], [0.0, 0.5], [0.02, 0.98], [0.98, 0.02], [0.5, 0.5]]
+        want = np.stack([reference(g[n], f[n], r, loc.refine_weights) for n in range(len(g))])
+        got = loc.refine(torch.from_numpy(g), torch.from_numpy(f)).numpy()
+        if not np.abs(got - want).max() < 1e-5:
+            print(f"FAIL Localizer.refine ({channels} channels, {h}x{w}, R {r}): off the loop by {np.abs(got - want).max():.2e}")
+            return 1
+        with tempfile.TemporaryDirectory() as d:
+            path = Path(d) / "refine.onnx"
+            torch.onnx.export(_Refine(loc), (torch.from_numpy(g[:1]), torch.from_numpy(f[:1])), str(path),
+                              input_names=["g", "f"], output_names=["out"], dynamo=False,
+                              dynamic_axes={"g": {0: "n"}, "f": {0: "n"}})
+            ort_out = ort.InferenceSession(str(path)).run(None, {"g": g, "f": f})[0]
+        if not np.abs(ort_out - want).max() < 1e-5:
+            print(f"FAIL the exported refine under onnxruntime: off the loop by {np.abs(ort_out - want).max():.2e}")
+            return 1
+    print("ok: Localizer.refine and its ONNX graph under onnxruntime match the direct loop")
+    return 0
+
+
+class _Refine(torch.nn.Module):
+    def __init__(self, loc: Localizer):
+        super().__init__()
+        self.loc = loc
+
+    def forward(self, g, f):
+        return self.loc.refine(g, f)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
