@@ -36,6 +36,11 @@ impl Refine {
     /// f refined on `g` (`channels × Hg × Wg`, channel-major; its length checked by the
     /// caller). Allocates nothing.
     pub fn apply(&self, grid: &Grid, g: &[f32], f: (f32, f32)) -> (f32, f32) {
+        // A non-finite g anywhere has made f non-finite: it must stay so (the policy stage
+        // holds the arm on it), whatever the cells of a window placed by it hold.
+        if !(f.0.is_finite() && f.1.is_finite()) {
+            return f;
+        }
         let (h, w, cells) = (grid.height, grid.width, grid.cells());
         let (row, col) = (cell(f.1, h), cell(f.0, w));
         let rows = row.saturating_sub(self.radius)..(row + self.radius + 1).min(h);
@@ -106,5 +111,18 @@ mod tests {
         let r = Refine { radius: 1, weights: vec![3.0] };
         let (x, y) = r.apply(&grid, &g, (0.3, 0.3));
         assert!(x.is_nan() && y.is_nan());
+    }
+
+    /// A NaN far from the window has made the softmax's f NaN; refining must not hide it.
+    #[test]
+    fn a_non_finite_f_stays_non_finite() {
+        let grid = Grid::new(8, 8);
+        let mut g = vec![0.0f32; 64];
+        g[63] = f32::NAN;
+        let r = Refine { radius: 1, weights: vec![3.0] };
+        for f in [(f32::NAN, f32::NAN), (0.2, f32::NAN), (f32::INFINITY, 0.2)] {
+            let (x, y) = r.apply(&grid, &g, f);
+            assert!(!(x.is_finite() && y.is_finite()), "{f:?} refined to ({x}, {y})");
+        }
     }
 }

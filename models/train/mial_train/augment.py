@@ -80,7 +80,8 @@ def reverse_x(fs, c, cls, prev, view: dict, gen, f_offset_v: float = 0.0):
     expert's move along x depends only on the target relative to the tip, the same on either
     side of it: reach (sim::task::Task::expert). Why: the demonstrations start at HOME and their
     targets lie mostly beyond it, so a target nearer the robot than the tip is a displacement
-    the policy seldom saw (table2.md, "A target behind the tip"); this turns each far one into
+    the policy seldom saw (table2.md, "f to a fraction of a cell, and a target behind the
+    tip"); this turns each far one into
     a near one. A frame whose mirrored f would leave the image stays as it was."""
     tip_v = tip_point(c, view)[:, 1]
     v2 = 2.0 * (tip_v + f_offset_v) - fs[:, 1]

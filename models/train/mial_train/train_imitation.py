@@ -88,9 +88,10 @@ def f_offset(fs, c, episode, view: dict, axis: int, cls=None) -> float:
     tip along image axis `axis` (0: u, across; 1: v, down): where the expert ends, its tip is
     over its target (within the task's 2 cm), so this is f's own offset from its apple. With
     `cls`, at each episode's first frame the expert lowers on instead (within 15 mm of its
-    target on both axes), before the gripper comes down over the apple and drags f with it
-    (down the image: 0.057 at the last frames, 0.045 at the first lowering frame on the
-    committed reach network, whose f sits 0.043 below its apples while it approaches)."""
+    target on both axes, before the gripper comes down over the apple). Down the image on the
+    committed reach network: +0.057 at the last frames, +0.069 at the first lowering ones, and
+    +0.043 against the simulator's positions while it approaches (table2.md, "f to a fraction
+    of a cell, and a target behind the tip")."""
     if cls is None:
         at = np.r_[np.nonzero(np.diff(episode))[0], len(episode) - 1]
     else:
