@@ -22,14 +22,10 @@ pub struct Refine {
     pub weights: Vec<f32>,
 }
 
-/// The cell index a unit coordinate falls in, as the graph computes it: floor(f·n), clamped.
+/// The cell index a finite unit coordinate falls in, as the graph computes it: floor(f·n),
+/// clamped to the map (a float cast to usize saturates below at 0).
 fn cell(f: f32, n: usize) -> usize {
-    let k = (f * n as f32).floor();
-    if k.is_nan() || k < 0.0 {
-        0
-    } else {
-        (k as usize).min(n - 1)
-    }
+    ((f * n as f32).floor() as usize).min(n - 1)
 }
 
 impl Refine {

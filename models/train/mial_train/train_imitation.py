@@ -268,11 +268,6 @@ def policy_frames(a, vision, loc, frames, meta):
     return tuple(torch.cat([mine, theirs]) for mine, theirs in zip(frames, extra))
 
 
-def x_channels(loc) -> int:
-    """g's channels in the localizer's 1x1 weight (the score map adds none)."""
-    return loc.conv.weight.shape[1]
-
-
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--method", choices=["score", "fc"])
@@ -615,7 +610,7 @@ def main(argv=None) -> int:
     policy.eval()
     if a.refine > 0:
         with torch.no_grad():
-            w = loc.conv.weight.flatten()[:x_channels(loc)]
+            w = loc.conv.weight.flatten()  # the score map appends no channel: one weight per g channel
             loc.refine_radius, loc.refine_weights = a.refine, (a.refine_weight * w / w.abs().max()).tolist()
     fs = locate(vision, loc, x)
     a.mirror_f_centre = 0.5
