@@ -6,6 +6,7 @@ use std::process::Command;
 
 use mial::bundle::{Bundle, BundleError, LocalizationSpec, Manifest};
 use mial::config::Profile;
+use mial::localize::RefineCentre;
 use mial::rig::{Rig, RigError};
 use mial::swap::SwapError;
 
@@ -174,6 +175,8 @@ fn a_refine_window_out_of_bounds_or_half_given_is_refused_naming_its_field() {
         ("refine_radius = 2\nrefine_weights = [3.0, 1.0]", "localization.refine_weights"),
         ("refine_radius = 2", "localization.refine_weights"),
         ("refine_weights = [3.0]", "localization.refine_radius"),
+        ("refine_radius = 2\nrefine_weights = [3.0]\nrefine_centre = \"argmax\"", "localization.refine_centre"),
+        ("refine_centre = \"peak\"", "localization.refine_weights"),
     ];
     for (extra, field) in cases {
         let s = Scratch::of("parity-score");
@@ -186,7 +189,12 @@ fn a_refine_window_out_of_bounds_or_half_given_is_refused_naming_its_field() {
     s.edit_manifest(score, &format!("{score}\nrefine_radius = 2\nrefine_weights = [3.0]"));
     let m = Manifest::load(&s.dir).unwrap();
     let LocalizationSpec::SpatialSoftmax(spec) = m.localization else { panic!("parity-score is a spatial softmax") };
-    assert_eq!(spec.refine.map(|r| r.radius), Some(2));
+    assert_eq!(spec.refine.map(|r| (r.radius, r.centre)), Some((2, RefineCentre::F)));
+    let s = Scratch::of("parity-score");
+    s.edit_manifest(score, &format!("{score}\nrefine_radius = 2\nrefine_weights = [3.0]\nrefine_centre = \"peak\""));
+    let m = Manifest::load(&s.dir).unwrap();
+    let LocalizationSpec::SpatialSoftmax(spec) = m.localization else { panic!("parity-score is a spatial softmax") };
+    assert_eq!(spec.refine.map(|r| r.centre), Some(RefineCentre::Peak));
 }
 
 #[test]

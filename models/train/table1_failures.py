@@ -33,6 +33,28 @@ def quadrant(xy: np.ndarray, size: int) -> np.ndarray:
     return (xy[:, 0] >= half).astype(int) + 2 * (xy[:, 1] >= half).astype(int)
 
 
+def cell_rc(xy: np.ndarray, size: int, h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """The feature-map row and column of pixel positions [N, 2]."""
+    return (np.clip((xy[:, 1] * h / size).astype(int), 0, h - 1),
+            np.clip((xy[:, 0] * w / size).astype(int), 0, w - 1))
+
+
+def col_order(table: np.ndarray, size: int, sprite: int) -> None:
+    """Prints the table's column profile (each row less its mean, averaged over rows: for the
+    row / column form exactly the learnt column weights) and how many of the column pairs the
+    raster order ranks are out of order. Only pairs at least a sprite apart can hold two apples
+    in one cell row, so only those are counted; the columns are those a centre can fall in."""
+    h, w = table.shape
+    prof = (table - table.mean(axis=1, keepdims=True)).mean(axis=0)
+    lo, hi = int((sprite / 2) * w / size), int((size - sprite / 2) * w / size)
+    gap = int(np.ceil(sprite * w / size))
+    pairs = [(c, d) for c in range(lo, hi + 1) for d in range(c + gap, hi + 1)]
+    bad = [(c, d) for c, d in pairs if prof[c] <= prof[d]]
+    print("column profile: " + " ".join(f"{v:.1f}" for v in prof))
+    print(f"column pairs ({gap}+ apart, columns {lo}-{hi}) out of raster order: {len(bad)} of {len(pairs)}"
+          + (f", e.g. {bad[:6]}" if bad else ""))
+
+
 def predict(bundle: Path, images: np.ndarray) -> np.ndarray:
     """f in pixels for every image, through the bundle's two ONNX graphs."""
     vision, loc = sessions(bundle, "vision", "localize")
@@ -65,15 +87,20 @@ def main() -> None:
     for q, name in enumerate(QUADRANTS):
         sel = qt == q
         print(f"| {name} | {sel.sum()} | {(miss & sel).sum()} | {(miss & sel & (qp == 3)).sum()} |")
-    loc = tomllib.loads((a.bundle / "manifest.toml").read_text())["localization"]
+    manifest = tomllib.loads((a.bundle / "manifest.toml").read_text())
+    loc = manifest["localization"]
     if "table" in loc:
         h, w = loc["height"], loc["width"]
         table = np.array(loc["table"]).reshape(h, w)
-        cell = lambda xy: table[np.clip((xy[:, 1] * h / size).astype(int), 0, h - 1),  # noqa: E731
-                                np.clip((xy[:, 0] * w / size).astype(int), 0, w - 1)]
+        cell = lambda xy: table[cell_rc(xy, size, h, w)]  # noqa: E731
         t, p = cell(labels[miss]), cell(pred[miss])
         print(f"one-hot table at the target / at the prediction over the misses: median {np.median(t):.1f} / "
               f"{np.median(p):.1f}; the prediction's cell scores higher in {(p > t).sum()} of {miss.sum()}")
+        same_row = cell_rc(pred[miss], size, h, w)[0] == cell_rc(labels[miss], size, h, w)[0]
+        right = pred[miss][:, 0] > labels[miss][:, 0]
+        print(f"misses predicting the target's own cell row, to its right (a later apple of that row shared "
+              f"the mass): {(same_row & right).sum()} of {miss.sum()}")
+        col_order(table, size, manifest.get("source", {}).get("sprite", 12))
         print(f"table over the bottom-right quadrant: {table[h // 2:, w // 2:].min():.2f} .. "
               f"{table[h // 2:, w // 2:].max():.2f}; bottom-left: {table[h // 2:, :w // 2].min():.1f} .. "
               f"{table[h // 2:, :w // 2].max():.1f}")

@@ -10,7 +10,7 @@ use std::path::Path;
 use serde::Deserialize;
 
 use super::BundleError;
-use crate::localize::{refine, Kernel, Localizer, Order, Prior, Refine};
+use crate::localize::{refine, Kernel, Localizer, Order, Prior, Refine, RefineCentre};
 
 /// The newest manifest schema this runtime understands.
 pub const SCHEMA_VERSION: u32 = 1;
@@ -83,6 +83,7 @@ pub(crate) struct RawLocalization {
     pub score_weight: Option<f32>,
     pub refine_radius: Option<usize>,
     pub refine_weights: Option<Vec<f32>>,
+    pub refine_centre: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -486,7 +487,7 @@ impl Manifest {
                 format!("has {} values for {channels} channels", raw.weights.len()),
             ));
         }
-        let refine = validate_refine(bundle, raw.refine_radius, raw.refine_weights, channels)?;
+        let refine = validate_refine(bundle, (raw.refine_radius, raw.refine_weights, raw.refine_centre), channels)?;
         let prior_name = require(bundle, "localization.prior", raw.prior)?;
         let prior = match prior_name.as_str() {
             "none" => Prior::None,
@@ -539,18 +540,18 @@ impl Manifest {
     }
 }
 
-/// `refine_radius` and `refine_weights`: both or neither, a radius of 1 to MAX_RADIUS cells,
-/// one finite weight per channel.
+/// `refine_radius`, `refine_weights` and `refine_centre`: radius and weights both or neither
+/// (the centre only with them), a radius of 1 to MAX_RADIUS cells, one finite weight per
+/// channel, a centre of [`RefineCentre::NAMES`] (default `f`).
 fn validate_refine(
     bundle: &Path,
-    radius: Option<usize>,
-    weights: Option<Vec<f32>>,
+    (radius, weights, centre): (Option<usize>, Option<Vec<f32>>, Option<String>),
     channels: usize,
 ) -> Result<Option<Refine>, BundleError> {
     let (radius, weights) = match (radius, weights) {
-        (None, None) => return Ok(None),
+        (None, None) if centre.is_none() => return Ok(None),
         (Some(r), Some(w)) => (r, w),
-        (Some(_), None) => return require(bundle, "localization.refine_weights", None),
+        (_, None) => return require(bundle, "localization.refine_weights", None),
         (None, Some(_)) => return require(bundle, "localization.refine_radius", None),
     };
     if !(1..=refine::MAX_RADIUS).contains(&radius) {
@@ -561,5 +562,14 @@ fn validate_refine(
         let why = format!("needs {channels} finite values (one per channel), has {:?}", weights);
         return Err(invalid(bundle, "localization.refine_weights", why));
     }
-    Ok(Some(Refine { radius, weights }))
+    let centre = match centre {
+        None => RefineCentre::default(),
+        Some(name) => RefineCentre::from_name(&name).ok_or_else(|| BundleError::InvalidValue {
+            bundle: bundle.to_path_buf(),
+            field: "localization.refine_centre",
+            found: name,
+            allowed: RefineCentre::NAMES,
+        })?,
+    };
+    Ok(Some(Refine { radius, weights, centre }))
 }

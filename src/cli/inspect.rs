@@ -9,7 +9,7 @@ use super::CliError;
 use crate::bundle::{Bundle, LocalizationSpec, Precision};
 use crate::golden;
 use crate::graph::Graph;
-use crate::localize::{Kernel, Prior};
+use crate::localize::{Kernel, Prior, RefineCentre};
 
 fn facts(g: &Graph) -> (Vec<String>, Vec<String>) {
     let m = g.model();
@@ -91,7 +91,11 @@ pub fn run(dir: &Path, json: bool, out: &mut impl Write) -> Result<(), CliError>
             writeln!(out, "          prior {prior}; kernel {}", kernel.name())?;
             if let Some(r) = &s.refine {
                 let side = 2 * r.radius + 1;
-                writeln!(out, "          f refined in the {side}×{side} cells around it, weights {:?}", r.weights)?;
+                let at = match r.centre {
+                    RefineCentre::F => "f",
+                    RefineCentre::Peak => "the most probable cell",
+                };
+                writeln!(out, "          f refined in the {side}×{side} cells around {at}, weights {:?}", r.weights)?;
             }
         }
         LocalizationSpec::Regression { method } => writeln!(out, "localize  regression inside vision.onnx ({method})")?,

@@ -23,7 +23,7 @@ mod x86_avx512;
 
 use std::sync::OnceLock;
 
-pub use refine::Refine;
+pub use refine::{Centre as RefineCentre, Refine};
 
 /// The positional prior appended to g before the 1×1 bottleneck.
 #[derive(Debug, Clone, PartialEq)]
@@ -388,7 +388,7 @@ impl Localizer {
         }
         let f = self.kernel.run(&self.grid, &self.tables, g, &self.weights, &mut self.heat);
         Ok(match &self.refine {
-            Some(r) => r.apply(&self.grid, g, f),
+            Some(r) => r.apply(&self.grid, &self.tables, &self.weights, g, f),
             None => f,
         })
     }

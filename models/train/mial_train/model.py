@@ -143,6 +143,10 @@ class Localizer(nn.Module):
     # (docs/experiments/table2.md, "f to a fraction of a cell").
     refine_radius = 0
     refine_weights: list[float] = []
+    # Where the window sits: "f" (the cell f falls in) or "peak" (the first softmax's most
+    # probable cell, the first on a tie as ONNX ArgMax). Where two instances share the mass f
+    # lies between them and a window there holds parts of both; the peak lies on one.
+    refine_centre = "f"
 
     def forward(self, g: torch.Tensor, return_map: bool = False):
         n = g.shape[0]
@@ -154,15 +158,21 @@ class Localizer(nn.Module):
         fy = (p.sum(dim=2) * self.ys).sum(dim=1)
         f = torch.stack([fx, fy], dim=1)
         if self.refine_radius > 0:
-            f = self.refine(g, f)
+            f = self.refine(g, f, z)
         return (f, p) if return_map else f
 
-    def refine(self, g: torch.Tensor, f: torch.Tensor) -> torch.Tensor:
-        """The `refine_radius` step (above); the runtime's is localize::refine, this graph its
-        reference (localize.onnx)."""
+    def refine(self, g: torch.Tensor, f: torch.Tensor, z: torch.Tensor | None = None) -> torch.Tensor:
+        """The `refine_radius` step (above) on the first softmax's f and, for the peak centre,
+        its logits z [N, H*W]; the runtime's is localize::refine, this graph its reference
+        (localize.onnx)."""
         n, r = g.shape[0], self.refine_radius
-        col = torch.floor(f[:, 0] * self.w).clamp(0, self.w - 1)
-        row = torch.floor(f[:, 1] * self.h).clamp(0, self.h - 1)
+        if self.refine_centre == "peak":
+            at = torch.argmax(z, dim=1).to(torch.float32)
+            row = torch.floor(at / self.w)
+            col = at - row * self.w
+        else:
+            col = torch.floor(f[:, 0] * self.w).clamp(0, self.w - 1)
+            row = torch.floor(f[:, 1] * self.h).clamp(0, self.h - 1)
         cols = torch.arange(self.w, dtype=torch.float32)
         rows = torch.arange(self.h, dtype=torch.float32)
         near = (((rows[None, :] - row[:, None]).abs() <= r)[:, :, None]
@@ -197,6 +207,8 @@ class Localizer(nn.Module):
             out["score_weight"] = float(self.score_weight.detach())
         if self.refine_radius > 0:
             out["refine_radius"], out["refine_weights"] = self.refine_radius, list(self.refine_weights)
+            if self.refine_centre != "f":
+                out["refine_centre"] = self.refine_centre
         return out
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -218,11 +219,15 @@ def head_accuracy(policy, fs, c, cls, prev) -> list[float]:
 
 def fit_policy(policy, fs, c, cls, prev, steps: int, lr: float, tag: str,
                view: dict | None = None, shift_mm: float = 0.0, seed: int = 0, mirror: float | None = None,
-               reverse: float | None = None) -> None:
+               reverse: float | None = None, cosine: bool = False) -> None:
     opt = torch.optim.Adam(policy.parameters(), lr=lr)
     gen = torch.Generator().manual_seed(seed)
     policy.train()
     for step in range(1, steps + 1):
+        if cosine:
+            # The augmentations draw a new table shift and mirror every step, so at a constant lr
+            # the last step's draw decides where the weights stop; decayed, they settle.
+            opt.param_groups[0]["lr"] = lr * 0.5 * (1.0 + math.cos(math.pi * (step - 1) / steps))
         f1, c1, cls1, prev1 = (fs, c, cls, prev) if mirror is None else mirror_scene(fs, c, cls, prev, view, gen, mirror)
         if reverse is not None:
             f1, c1, cls1, prev1 = reverse_x(f1, c1, cls1, prev1, view, gen, reverse)
@@ -250,7 +255,7 @@ def fit_policies(a, policy, fs, c, cls, prev, meta, tag):
         fit_policy(member, fs, c, cls, prev, a.policy_steps, a.lr_policy, name,
                    view=meta["view_mm"], shift_mm=a.policy_shift, seed=a.seed + k,
                    mirror=a.mirror_f_centre if a.policy_mirror else None,
-                   reverse=a.reverse_offset_v if a.policy_reverse_x else None)
+                   reverse=a.reverse_offset_v if a.policy_reverse_x else None, cosine=a.policy_cosine)
     return policy if len(members) == 1 else PolicyEnsemble(members).eval()
 
 
@@ -370,6 +375,10 @@ def parser() -> argparse.ArgumentParser:
                          "others fresh) and export their mixture as one policy.onnx (beyond the paper; 1: off). "
                          "Measured on reach, K = 5: no gain (docs/experiments/table2.md)")
     ap.add_argument("--lr-policy", type=float, default=3e-3, help="Adam lr of the --policy-steps stage")
+    ap.add_argument("--policy-cosine", action=argparse.BooleanOptionalAction, default=False,
+                    help="decay --lr-policy to 0 on a half cosine over --policy-steps (default: constant). "
+                         "Measured, in no recipe: pick-and-place policy seeds 0-3 on 200 validation layouts "
+                         "63.5 / 81 / 78.5 / 53.5 %% against 76 / 82 / 84 / 64 %% constant (table2.md)")
     ap.add_argument("--policy-input", choices=["absolute", "relative"], default="absolute",
                     help="what the policy's first layer sees beside the state: f (absolute, the paper) or f "
                          "minus the image point below the tip (relative, beyond the paper; needs the camera's "
@@ -399,6 +408,9 @@ def parser() -> argparse.ArgumentParser:
                          "around f's cell, and fit the policy stage on it (beyond the paper; 0: off). The score "
                          "map's row step puts an apple's mass on its first row, so f moves by whole rows; the "
                          "window needs no order (docs/experiments/table2.md, \"f to a fraction of a cell\")")
+    ap.add_argument("--refine-centre", choices=["f", "peak"], default="f",
+                    help="where --refine's window sits: on f's cell (f) or on the first softmax's most probable "
+                         "cell (peak: where two instances share the mass f lies between them, the peak on one)")
     ap.add_argument("--refine-weight", type=float, default=3.0, metavar="W",
                     help="--refine's logit scale: W times g's 1x1 weights over the largest of them (default 3: "
                          "the apple's cells share the mass, the table's get almost none)")
@@ -498,6 +510,8 @@ def main(argv=None) -> int:
     if a.refine < 0 or (a.refine > 0 and (loc is None or loc.prior != "score" or not a.refine_weight > 0)):
         sys.exit(f"--refine {a.refine}: a radius of 1 cell or more, a positive --refine-weight, and only for the "
                  "score map (a localizer of kind spatial-softmax with prior score)")
+    if a.refine_centre != "f" and a.refine == 0:
+        sys.exit(f"--refine-centre {a.refine_centre}: places --refine's window; give --refine R too")
     if a.policy_reverse_x and (meta.get("task") != "reach" or a.policy_also is not None):
         sys.exit(f"--policy-reverse-x: {a.data} is {meta.get('task')!r} demonstrations{' with --policy-also' if a.policy_also else ''}; "
                  "only reach's moves along x are the same either side of the tip (push approaches from one "
@@ -612,6 +626,7 @@ def main(argv=None) -> int:
         with torch.no_grad():
             w = loc.conv.weight.flatten()  # the score map appends no channel: one weight per g channel
             loc.refine_radius, loc.refine_weights = a.refine, (a.refine_weight * w / w.abs().max()).tolist()
+            loc.refine_centre = a.refine_centre
     fs = locate(vision, loc, x)
     a.mirror_f_centre = 0.5
     if a.policy_steps > 0 and a.policy_mirror:
@@ -661,6 +676,7 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                 "vision_from": recipe.relative(a.vision_from), **({"policy_from": recipe.relative(a.policy_from)} if a.policy_from else {}),
                 **({"policy_also": recipe.relative(a.policy_also)} if a.policy_also else {}), **({"sharpen": a.sharpen} if a.sharpen != 1.0 else {}),
                 **({"refine": a.refine, "refine_weight": a.refine_weight} if a.refine > 0 else {}),
+                **({"refine_centre": a.refine_centre} if a.refine > 0 and a.refine_centre != "f" else {}),
                 **({"approach_only": True} if a.approach_only else {}), "lr_policy_e2e": a.lr_policy_e2e, "kept_step": kept_step, "trained": True,
                 "seconds": round(time.time() - t0), "train_head_accuracy": fit, "policy_steps": a.policy_steps, "policy_ensemble": a.policy_ensemble,
                 "policy_shift_mm": a.policy_shift, **({"policy_input": a.policy_input} if a.policy_input != "absolute" else {}),
