@@ -487,7 +487,7 @@ impl Manifest {
                 format!("has {} values for {channels} channels", raw.weights.len()),
             ));
         }
-        let refine = validate_refine(bundle, (raw.refine_radius, raw.refine_weights, raw.refine_centre), channels)?;
+        let refine = validate_refine(bundle, raw.refine_radius, raw.refine_weights, raw.refine_centre, channels)?;
         let prior_name = require(bundle, "localization.prior", raw.prior)?;
         let prior = match prior_name.as_str() {
             "none" => Prior::None,
@@ -545,7 +545,9 @@ impl Manifest {
 /// channel, a centre of [`RefineCentre::NAMES`] (default `f`).
 fn validate_refine(
     bundle: &Path,
-    (radius, weights, centre): (Option<usize>, Option<Vec<f32>>, Option<String>),
+    radius: Option<usize>,
+    weights: Option<Vec<f32>>,
+    centre: Option<String>,
     channels: usize,
 ) -> Result<Option<Refine>, BundleError> {
     let (radius, weights) = match (radius, weights) {

@@ -64,7 +64,9 @@ fn cell(f: f32, n: usize) -> usize {
 }
 
 /// The first softmax's most probable cell as (row, column): the first largest logit
-/// `Σ_k w_k·g_k + P` in raster layout (the bias moves every logit alike).
+/// `Σ_k w_k·g_k + P` in raster layout (the bias moves every logit alike). From the logits,
+/// not the kernel's ĝ: its vector exp may swap two near-equal cells that the graph's ArgMax
+/// orders by logit, and the window would then move by a cell.
 fn peak(grid: &Grid, tables: &CellTables, weights: &[f32], g: &[f32]) -> (usize, usize) {
     let cells = grid.cells();
     let (mut best, mut at) = (f32::NEG_INFINITY, 0);
