@@ -127,6 +127,14 @@ impl Engine {
         self.localizer.as_mut()
     }
 
+    /// Starts a new episode: the next frame is located on its own, without the last one's
+    /// instance ahead (a bundle with `track_weight`; a no-op otherwise).
+    pub fn reset(&mut self) {
+        if let Some(loc) = &mut self.localizer {
+            loc.reset_track();
+        }
+    }
+
     /// The localizer (spatial-softmax bundles).
     pub fn localizer(&self) -> Option<&Localizer> {
         self.localizer.as_ref()

@@ -269,6 +269,9 @@ fn run_cases(
     let mut on_golden_f = crate::policy::Logits::new();
     for (i, case) in cases.iter().enumerate() {
         let state = case.state.clone().unwrap_or_default();
+        // Each case is a frame on its own, as PyTorch located it (a tracking bundle's bump
+        // would carry one case's f into the next).
+        engine.reset();
         let out = engine
             .step(&case.rgb, case.width, case.height, &state)
             .map_err(|source| ParityError::Step { case: i, source })?;
@@ -293,5 +296,6 @@ fn run_cases(
             p.kernel_vs_graph = p.kernel_vs_graph.max(max_abs(&out.f, f_graph));
         }
     }
+    engine.reset(); // an admitted engine's first real frame must not inherit the last case's f
     Ok(p)
 }

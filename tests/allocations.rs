@@ -55,6 +55,18 @@ fn hand_written_frame_stages_allocate_nothing() {
             "localizer {}",
             kernel.name()
         );
+        // Tracking (track_weight) rewrites its own copy of the prior each frame, in place.
+        loc.set_track(Some(mial::localize::Track { weight: 20.0, sigma: 2.0 }));
+        assert_eq!(
+            allocations_of(|| {
+                for _ in 0..2 {
+                    std::hint::black_box(loc.locate(&g).unwrap());
+                }
+            }),
+            0,
+            "tracked localizer {}",
+            kernel.name()
+        );
     }
 
     let yuyv = vec![100u8; 64 * 48 * 2];

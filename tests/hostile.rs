@@ -167,7 +167,6 @@ fn files_larger_than_mial_reads_are_refused_before_reading() {
 
 #[test]
 fn a_refine_window_out_of_bounds_or_half_given_is_refused_naming_its_field() {
-    let score = "score_weight = -8.0";
     let cases = [
         ("refine_radius = 0\nrefine_weights = [3.0]", "localization.refine_radius"),
         ("refine_radius = 99\nrefine_weights = [3.0]", "localization.refine_radius"),
@@ -179,22 +178,50 @@ fn a_refine_window_out_of_bounds_or_half_given_is_refused_naming_its_field() {
         ("refine_centre = \"peak\"", "localization.refine_weights"),
     ];
     for (extra, field) in cases {
-        let s = Scratch::of("parity-score");
-        s.edit_manifest(score, &format!("{score}\n{extra}"));
-        let e = Manifest::load(&s.dir).unwrap_err().to_string();
+        let e = Manifest::load(&score_bundle_with(extra).dir).unwrap_err().to_string();
         assert!(e.contains(field), "{extra}: {e}");
     }
     // Well formed, the same bundle loads with the window.
-    let s = Scratch::of("parity-score");
-    s.edit_manifest(score, &format!("{score}\nrefine_radius = 2\nrefine_weights = [3.0]"));
-    let m = Manifest::load(&s.dir).unwrap();
-    let LocalizationSpec::SpatialSoftmax(spec) = m.localization else { panic!("parity-score is a spatial softmax") };
+    let spec = softmax_of(&score_bundle_with("refine_radius = 2\nrefine_weights = [3.0]"));
     assert_eq!(spec.refine.map(|r| (r.radius, r.centre)), Some((2, RefineCentre::F)));
-    let s = Scratch::of("parity-score");
-    s.edit_manifest(score, &format!("{score}\nrefine_radius = 2\nrefine_weights = [3.0]\nrefine_centre = \"peak\""));
-    let m = Manifest::load(&s.dir).unwrap();
-    let LocalizationSpec::SpatialSoftmax(spec) = m.localization else { panic!("parity-score is a spatial softmax") };
+    let spec = softmax_of(&score_bundle_with("refine_radius = 2\nrefine_weights = [3.0]\nrefine_centre = \"peak\""));
     assert_eq!(spec.refine.map(|r| r.centre), Some(RefineCentre::Peak));
+}
+
+/// A copy of the parity-score bundle with `extra` added to its `[localization]` table.
+fn score_bundle_with(extra: &str) -> Scratch {
+    let score = "score_weight = -8.0";
+    let s = Scratch::of("parity-score");
+    s.edit_manifest(score, &format!("{score}\n{extra}"));
+    s
+}
+
+fn softmax_of(s: &Scratch) -> mial::bundle::SoftmaxSpec {
+    let LocalizationSpec::SpatialSoftmax(spec) = Manifest::load(&s.dir).unwrap().localization else {
+        panic!("parity-score is a spatial softmax")
+    };
+    spec
+}
+
+#[test]
+fn a_tracking_bump_out_of_bounds_or_half_given_is_refused_naming_its_field() {
+    let cases = [
+        ("track_weight = 0.0\ntrack_sigma = 2.0", "localization.track_weight"),
+        ("track_weight = -5.0\ntrack_sigma = 2.0", "localization.track_weight"),
+        ("track_weight = nan\ntrack_sigma = 2.0", "localization.track_weight"),
+        ("track_weight = 1e9\ntrack_sigma = 2.0", "localization.track_weight"),
+        ("track_weight = 20.0\ntrack_sigma = 0.0", "localization.track_sigma"),
+        ("track_weight = 20.0\ntrack_sigma = inf", "localization.track_sigma"),
+        ("track_weight = 20.0\ntrack_sigma = 1000.0", "localization.track_sigma"),
+        ("track_weight = 20.0", "localization.track_sigma"),
+        ("track_sigma = 2.0", "localization.track_weight"),
+    ];
+    for (extra, field) in cases {
+        let e = Manifest::load(&score_bundle_with(extra).dir).unwrap_err().to_string();
+        assert!(e.contains(field), "{extra}: {e}");
+    }
+    let spec = softmax_of(&score_bundle_with("track_weight = 20.0\ntrack_sigma = 2.0"));
+    assert_eq!(spec.track.map(|t| (t.weight, t.sigma)), Some((20.0, 2.0)));
 }
 
 #[test]

@@ -158,6 +158,9 @@ fn kernel_agrees_with_localize_onnx_on_random_maps() {
                 let out = graph.run().unwrap();
                 let f = mial::graph::f32_values(&out[0]).unwrap();
                 let heat = mial::graph::f32_values(&out[1]).unwrap();
+                // Each map on its own, as localize.onnx locates one (a tracking bundle's bump
+                // would carry the last map's f into this one).
+                loc.reset_track();
                 let (x, y) = loc.locate(&g).unwrap();
                 assert!(
                     (x - f[0]).abs() < 1e-5 && (y - f[1]).abs() < 1e-5,

@@ -10,7 +10,7 @@ use std::path::Path;
 use serde::Deserialize;
 
 use super::BundleError;
-use crate::localize::{refine, Kernel, Localizer, Order, Prior, Refine, RefineCentre};
+use crate::localize::{refine, track, Kernel, Localizer, Order, Prior, Refine, RefineCentre, Track};
 
 /// The newest manifest schema this runtime understands.
 pub const SCHEMA_VERSION: u32 = 1;
@@ -84,6 +84,8 @@ pub(crate) struct RawLocalization {
     pub refine_radius: Option<usize>,
     pub refine_weights: Option<Vec<f32>>,
     pub refine_centre: Option<String>,
+    pub track_weight: Option<f32>,
+    pub track_sigma: Option<f32>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -197,6 +199,9 @@ pub struct SoftmaxSpec {
     /// f refined inside the chosen instance's window (`refine_radius`, `refine_weights`;
     /// beyond the paper, absent: off).
     pub refine: Option<Refine>,
+    /// The last frame's instance kept ahead on the next (`track_weight`, `track_sigma`;
+    /// beyond the paper, absent: off).
+    pub track: Option<Track>,
 }
 
 impl SoftmaxSpec {
@@ -213,6 +218,7 @@ impl SoftmaxSpec {
             kernel,
         );
         loc.set_refine(self.refine.clone());
+        loc.set_track(self.track);
         loc
     }
 }
@@ -488,6 +494,7 @@ impl Manifest {
             ));
         }
         let refine = validate_refine(bundle, raw.refine_radius, raw.refine_weights, raw.refine_centre, channels)?;
+        let track = validate_track(bundle, raw.track_weight, raw.track_sigma, height.max(width))?;
         let prior_name = require(bundle, "localization.prior", raw.prior)?;
         let prior = match prior_name.as_str() {
             "none" => Prior::None,
@@ -536,6 +543,7 @@ impl Manifest {
             prior,
             order,
             refine,
+            track,
         }))
     }
 }
@@ -574,4 +582,32 @@ fn validate_refine(
         })?,
     };
     Ok(Some(Refine { radius, weights, centre }))
+}
+
+/// `track_weight` and `track_sigma`: both or neither, a weight above 0 and at most
+/// [`track::MAX_WEIGHT`] logits, a σ above 0 and at most the map's longer side, in cells.
+fn validate_track(
+    bundle: &Path,
+    weight: Option<f32>,
+    sigma: Option<f32>,
+    side: usize,
+) -> Result<Option<Track>, BundleError> {
+    let (weight, sigma) = match (weight, sigma) {
+        (None, None) => return Ok(None),
+        (Some(w), Some(s)) => (w, s),
+        (_, None) => return require(bundle, "localization.track_sigma", None),
+        (None, Some(_)) => return require(bundle, "localization.track_weight", None),
+    };
+    if !(weight > 0.0 && weight <= track::MAX_WEIGHT) {
+        let why = format!("is {weight}; allowed above 0 up to {} logits", track::MAX_WEIGHT);
+        return Err(invalid(bundle, "localization.track_weight", why));
+    }
+    if !(sigma > 0.0 && sigma <= side as f32) {
+        return Err(invalid(
+            bundle,
+            "localization.track_sigma",
+            format!("is {sigma}; allowed above 0 up to {side} cells"),
+        ));
+    }
+    Ok(Some(Track { weight, sigma }))
 }

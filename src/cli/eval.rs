@@ -125,6 +125,7 @@ pub fn localization(
                     let mut out = Vec::with_capacity(hi - lo);
                     for i in lo..hi {
                         let scene = renderer.scene(Split::Test, seed, i as u64, apples);
+                        engine.reset(); // scenes are unrelated: no instance carries over
                         let step = engine.step(&scene.rgb, size as usize, size as usize, &[])?;
                         let (dx, dy) =
                             (step.f[0] * size as f32 - scene.label[0], step.f[1] * size as f32 - scene.label[1]);

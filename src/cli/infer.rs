@@ -57,6 +57,7 @@ pub fn run(dir: &Path, image: &Path, opts: &InferOptions, out: &mut impl Write) 
     }
     // One untimed step first: tract's first run pays for lazy initialisation.
     engine.step(img.as_raw(), w, h, &state)?;
+    engine.reset(); // the measured step locates the image on its own, as the first did
     let step = engine.step(img.as_raw(), w, h, &state)?;
     let (px, py) = (step.f[0] * w as f32, step.f[1] * h as f32);
     let heads = &engine.manifest().heads;

@@ -124,6 +124,10 @@ struct Filmed {
 }
 
 impl Brain for Filmed {
+    fn engine(&mut self) -> Option<&mut crate::engine::Engine> {
+        Some(self.inner.engine_mut())
+    }
+
     fn decide(&mut self, frame: &Frame, state: &[f32]) -> Result<Decision, StepError> {
         let d = self.inner.decide(frame, state)?;
         if let Some(tap) = &mut self.tap {
@@ -230,6 +234,10 @@ pub fn run(opts: &RolloutOptions, progress: &Progress) -> Result<RolloutReport, 
             ..EpisodeSpec::new(opts.task, opts.seed + i as u64, (w, h), grid)
         };
         film.lock().expect("film lock").clear();
+        // A new table: the last episode's instance must not carry over (track_weight).
+        if let Some(engine) = model.0.lock().expect("model lock").engine() {
+            engine.reset();
+        }
         let model: Box<dyn Brain> = Box::new(model.clone());
         let outcome = episode::run(&profile, &spec, Arc::new(FastClock::new()), |_, _| model, &never)?;
         if let (Some(dir), false) = (&opts.record_frames, outcome.success) {

@@ -15,6 +15,7 @@
 mod aarch64_neon;
 pub mod reference;
 pub mod refine;
+pub mod track;
 mod vector;
 #[cfg(target_arch = "x86_64")]
 mod x86_avx2;
@@ -24,6 +25,7 @@ mod x86_avx512;
 use std::sync::OnceLock;
 
 pub use refine::{Centre as RefineCentre, Refine};
+pub use track::Track;
 
 /// The positional prior appended to g before the 1×1 bottleneck.
 #[derive(Debug, Clone, PartialEq)]
@@ -332,6 +334,10 @@ pub struct Localizer {
     heat: Vec<f32>,
     kernel: Kernel,
     refine: Option<Refine>,
+    track: Option<Track>,
+    /// The last first-softmax f, while tracking; `tracked` holds P plus its bump (allocated once).
+    last: Option<(f32, f32)>,
+    tracked: CellTables,
 }
 
 impl Localizer {
@@ -349,7 +355,8 @@ impl Localizer {
         let grid = Grid::new(height, width);
         let tables = CellTables::new(&grid, &prior, order);
         let heat = vec![0.0; grid.cells()];
-        Localizer { grid, prior, order, weights, tables, heat, kernel, refine: None }
+        let tracked = tables.clone();
+        Localizer { grid, prior, order, weights, tables, heat, kernel, refine: None, track: None, last: None, tracked }
     }
 
     /// Refines f inside the chosen instance's window after the softmax ([`Refine`]; default:
@@ -359,6 +366,19 @@ impl Localizer {
             assert_eq!(r.weights.len(), self.weights.len(), "one refine weight per channel");
         }
         self.refine = refine;
+    }
+
+    /// Keeps the last frame's instance ahead on the next ([`Track`]; default: none, each
+    /// frame on its own as in the paper). Starts afresh, as [`Localizer::reset_track`].
+    pub fn set_track(&mut self, track: Option<Track>) {
+        self.track = track;
+        self.last = None;
+    }
+
+    /// Forgets the last f: the next frame is located on its own (a new episode, a scene
+    /// unrelated to the last).
+    pub fn reset_track(&mut self) {
+        self.last = None;
     }
 
     /// Runs the same tables through another kernel (parity runs compare them on one bundle).
@@ -376,6 +396,7 @@ impl Localizer {
         }
         self.order = order;
         self.tables = CellTables::new(&self.grid, &self.prior, order);
+        self.tracked = self.tables.clone();
         Ok(())
     }
 
@@ -386,11 +407,23 @@ impl Localizer {
         if g.len() != expected {
             return Err(FeatureMapSize { expected, got: g.len() });
         }
-        let f = self.kernel.run(&self.grid, &self.tables, g, &self.weights, &mut self.heat);
-        Ok(match &self.refine {
-            Some(r) => r.apply(&self.grid, &self.tables, &self.weights, g, f),
-            None => f,
-        })
+        let tables = match (self.track, self.last) {
+            (Some(t), Some(last)) => {
+                t.add_bump(&self.grid, &self.tables.prior, last, &mut self.tracked.prior);
+                &self.tracked
+            }
+            _ => &self.tables,
+        };
+        let first = self.kernel.run(&self.grid, tables, g, &self.weights, &mut self.heat);
+        let f = match &self.refine {
+            Some(r) => r.apply(&self.grid, tables, &self.weights, g, first),
+            None => first,
+        };
+        if self.track.is_some() {
+            // The first softmax's f, not the refined one ([`Track`]).
+            self.last = Some(first);
+        }
+        Ok(f)
     }
 
     /// ĝ of the last [`Localizer::locate`], raster layout.

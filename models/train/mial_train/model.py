@@ -147,16 +147,41 @@ class Localizer(nn.Module):
     # probable cell, the first on a tie as ONNX ArgMax). Where two instances share the mass f
     # lies between them and a window there holds parts of both; the peak lies on one.
     refine_centre = "f"
+    # `--track-weight A --track-sigma S` (beyond the paper; 0: off): on every frame but an
+    # episode's first, A exp(-d^2 / 2 S^2) added to the logits, d the distance in cells from
+    # each cell's centre to the last frame's first-softmax f (`track_bias`, `first`); the runtime's is localize::track.
+    # Why: above its target the gripper hides part of it, and another apple a row lower but
+    # further left wins the raster order (docs/experiments/table2.md, "The instance kept from
+    # tick to tick"). Not part of localize.onnx, which locates one frame on its own.
+    track_weight = 0.0
+    track_sigma = 0.0
 
-    def forward(self, g: torch.Tensor, return_map: bool = False):
+    def track_bias(self, last: torch.Tensor) -> torch.Tensor:
+        """The logits' bump [N, H*W] around each row of `last` [N, 2] (unit image coordinates)."""
+        dx = (self.xs[None, None, :] - last[:, 0, None, None]) * self.w
+        dy = (self.ys[None, :, None] - last[:, 1, None, None]) * self.h
+        bump = self.track_weight * torch.exp(-(dx ** 2 + dy ** 2) / (2.0 * self.track_sigma ** 2))
+        return bump.reshape(len(last), self.h * self.w)
+
+    def first(self, g: torch.Tensor, last: torch.Tensor | None = None):
+        """The first softmax: its f [N, 2], map p [N, H, W] and logits z [N, H*W]; with `last`
+        (the previous frame's first-softmax f of each) and tracking on, the logits get
+        `track_bias(last)`. The bump sits on the first softmax's f, not the refined one: the
+        refined f lies inside the apple, below its first row, and a bump there pulls the next
+        frame's peak, window and f further down it, tick after tick."""
         n = g.shape[0]
         z = self.logits(g).reshape(n, self.h * self.w)
+        if last is not None and self.track_weight > 0:
+            z = z + self.track_bias(last)
         if self.temperature != 1.0:
             z = z * self.temperature
         p = torch.softmax(z, dim=1).reshape(n, self.h, self.w)
         fx = (p.sum(dim=1) * self.xs).sum(dim=1)
         fy = (p.sum(dim=2) * self.ys).sum(dim=1)
-        f = torch.stack([fx, fy], dim=1)
+        return torch.stack([fx, fy], dim=1), p, z
+
+    def forward(self, g: torch.Tensor, return_map: bool = False, last: torch.Tensor | None = None):
+        f, p, z = self.first(g, last)
         if self.refine_radius > 0:
             f = self.refine(g, f, z)
         return (f, p) if return_map else f
@@ -209,6 +234,8 @@ class Localizer(nn.Module):
             out["refine_radius"], out["refine_weights"] = self.refine_radius, list(self.refine_weights)
             if self.refine_centre != "f":
                 out["refine_centre"] = self.refine_centre
+        if self.track_weight > 0:
+            out["track_weight"], out["track_sigma"] = float(self.track_weight), float(self.track_sigma)
         return out
 
 

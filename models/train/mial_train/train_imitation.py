@@ -78,6 +78,28 @@ class RelativePolicy(NormalisedPolicy):
         return Policy.forward(self, (f - tip) / 0.25, (c - self.c_mean) / self.c_std, prev)
 
 
+class DisplacementPolicy(RelativePolicy):
+    """`--policy-input displacement` (beyond the paper): as `relative`, and the tip's x and y
+    hidden from the first layer while the gripper is open, so the policy sees only where the
+    target lies from the tip, the tip's height and the gripper. Why: reach's expert, and every
+    task's expert before the grasp, moves by the target relative to the tip alone
+    (sim::task::Task::expert); with the tip's place on the table as an input, 135 frames let
+    the policy tie its moves to where the demonstrations happened to be, and a target near the
+    robot and to one side, a displacement from the start no demonstration made, is answered
+    wrongly (table2.md, "Four hundred fresh layouts"). Closed, the carry goes to the table's
+    drop line, so x and y come back. Same bundle contract: the mask is inside policy.onnx.
+    Measured on reach, it rolls out worse than `relative` (table2.md, "The tip's place on the
+    table as an input"): f's error from its apple depends on where in the image the apple lies,
+    and the tip's place is what lets the policy correct for it."""
+
+    def forward(self, f, c, prev):
+        tip = c[:, [1, 0]] * self.tip_scale - self.tip_origin
+        s = (c - self.c_mean) / self.c_std
+        closed = (c[:, 3:4] >= 0.5).to(s.dtype)
+        s = torch.cat([s[:, :2] * closed, s[:, 2:]], dim=1)
+        return Policy.forward(self, (f - tip) / 0.25, s, prev)
+
+
 # The largest offset across the image (unit image coordinates) `--policy-mirror` accepts: the
 # mirror flips f's offset, so mirrored frames mark the apple twice as far from where the plain
 # ones do; at 0.04 that is 30 mm, beyond the 2 cm reach asks for.
@@ -124,10 +146,11 @@ def mirror_offset(fs, c, episode, view: dict, about: str, data) -> float:
 
 def new_policy(a, mean, std, meta) -> NormalisedPolicy:
     """The policy `--policy-input` asks for, standardised by the demonstrations' state."""
-    if a.policy_input == "relative":
+    if a.policy_input in ("relative", "displacement"):
         if "view_mm" not in meta:
-            sys.exit(f"--policy-input relative: {a.data} has no camera calibration (meta.json view_mm)")
-        return RelativePolicy(mean, std, meta["view_mm"])
+            sys.exit(f"--policy-input {a.policy_input}: {a.data} has no camera calibration (meta.json view_mm)")
+        kind = RelativePolicy if a.policy_input == "relative" else DisplacementPolicy
+        return kind(mean, std, meta["view_mm"])
     return NormalisedPolicy(mean, std)
 
 
@@ -208,6 +231,24 @@ def locate(vision, loc, x: torch.Tensor) -> torch.Tensor:
     with torch.no_grad():
         return torch.cat([(loc(vision(x[i:i + 128])) if loc is not None else vision(x[i:i + 128]))
                           for i in range(0, len(x), 128)])
+
+
+def locate_tracked(vision, loc, x: torch.Tensor, episode: np.ndarray) -> torch.Tensor:
+    """f of each frame in recording order, the last frame's first-softmax f of the same
+    episode ahead (`Localizer.track_bias`, `Localizer.first`), as the runtime locates a rollout tick after tick; with tracking
+    off, `locate`."""
+    if loc is None or loc.track_weight <= 0:
+        return locate(vision, loc, x)
+    with torch.no_grad():
+        g = torch.cat([vision(x[i:i + 128]) for i in range(0, len(x), 128)])
+        out, last = torch.empty(len(x), 2), None
+        for t in range(len(x)):
+            if t > 0 and episode[t] != episode[t - 1]:
+                last = None
+            f, _, z = loc.first(g[t:t + 1], last)
+            out[t] = (loc.refine(g[t:t + 1], f, z) if loc.refine_radius > 0 else f)[0]
+            last = f
+    return out
 
 
 def head_accuracy(policy, fs, c, cls, prev) -> list[float]:
@@ -379,10 +420,12 @@ def parser() -> argparse.ArgumentParser:
                     help="decay --lr-policy to 0 on a half cosine over --policy-steps (default: constant). "
                          "Measured, in no recipe: pick-and-place policy seeds 0-3 on 200 validation layouts "
                          "63.5 / 81 / 78.5 / 53.5 %% against 76 / 82 / 84 / 64 %% constant (table2.md)")
-    ap.add_argument("--policy-input", choices=["absolute", "relative"], default="absolute",
-                    help="what the policy's first layer sees beside the state: f (absolute, the paper) or f "
+    ap.add_argument("--policy-input", choices=["absolute", "relative", "displacement"], default="absolute",
+                    help="what the policy's first layer sees beside the state: f (absolute, the paper), f "
                          "minus the image point below the tip (relative, beyond the paper; needs the camera's "
-                         "calibration, meta.json view_mm; same bundle contract)")
+                         "calibration, meta.json view_mm), or that with the tip's x and y hidden while the "
+                         "gripper is open (displacement, beyond the paper; measured worse on reach, 72.2 / 76.5 %% against "
+                         "84.5 / 85.2 %% for policy seeds 0 / 2, table2.md). Same bundle contract")
     ap.add_argument("--policy-mirror", action=argparse.BooleanOptionalAction, default=False,
                     help="--policy-steps sees half the frames mirrored about the camera's centre line (f across, "
                          "the tip's y and dy reversed; beyond the paper). Only for a task symmetric about that "
@@ -411,6 +454,19 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--refine-centre", choices=["f", "peak"], default="f",
                     help="where --refine's window sits: on f's cell (f) or on the first softmax's most probable "
                          "cell (peak: where two instances share the mass f lies between them, the peak on one)")
+    ap.add_argument("--track-weight", type=float, default=0.0, metavar="A",
+                    help="the runtime keeps the last frame's instance ahead: on every frame but an episode's "
+                         "first, A exp(-d^2 / 2 S^2) added to the first softmax's logits, d the cells from the "
+                         "last frame's f (the manifest's track_weight / track_sigma; beyond the paper; 0: off). "
+                         "Above its target the gripper hides part of it and f jumps to another apple and back "
+                         "(docs/experiments/table2.md, \"The instance kept from tick to tick\"). The policy "
+                         "stage is fitted on each frame's f on its own unless --track-in-fit")
+    ap.add_argument("--track-in-fit", action=argparse.BooleanOptionalAction, default=False,
+                    help="with --track-weight, fit the policy stage on f tracked the same way through each "
+                         "demonstration (measured worse: pick-and-place 83.5 %% against 89.0 %% fitted on each "
+                         "frame on its own, policy seed 1, table2.md)")
+    ap.add_argument("--track-sigma", type=float, default=2.0, metavar="S",
+                    help="--track-weight's width S, in feature cells (default 2: an apple is about two cells)")
     ap.add_argument("--refine-weight", type=float, default=3.0, metavar="W",
                     help="--refine's logit scale: W times g's 1x1 weights over the largest of them (default 3: "
                          "the apple's cells share the mass, the table's get almost none)")
@@ -510,6 +566,11 @@ def main(argv=None) -> int:
     if a.refine < 0 or (a.refine > 0 and (loc is None or loc.prior != "score" or not a.refine_weight > 0)):
         sys.exit(f"--refine {a.refine}: a radius of 1 cell or more, a positive --refine-weight, and only for the "
                  "score map (a localizer of kind spatial-softmax with prior score)")
+    if not (0.0 <= a.track_weight <= 1000.0) or (a.track_weight > 0 and (loc is None or not 0 < a.track_sigma <= max(h, w) // 4)):
+        sys.exit(f"--track-weight {a.track_weight} --track-sigma {a.track_sigma}: a weight of 0 (off) to 1000 logits, "
+                 "a width above 0 up to the feature map's side in cells, and only for a spatial-softmax localizer")
+    if a.track_in_fit and a.track_weight == 0:
+        sys.exit("--track-in-fit: fits the policy stage on tracked f; give --track-weight A too")
     if a.refine_centre != "f" and a.refine == 0:
         sys.exit(f"--refine-centre {a.refine_centre}: places --refine's window; give --refine R too")
     if a.policy_reverse_x and (meta.get("task") != "reach" or a.policy_also is not None):
@@ -627,7 +688,11 @@ def main(argv=None) -> int:
             w = loc.conv.weight.flatten()  # the score map appends no channel: one weight per g channel
             loc.refine_radius, loc.refine_weights = a.refine, (a.refine_weight * w / w.abs().max()).tolist()
             loc.refine_centre = a.refine_centre
-    fs = locate(vision, loc, x)
+    if a.track_weight > 0:
+        loc.track_weight, loc.track_sigma = a.track_weight, a.track_sigma
+    # The runtime tracks (the manifest); the fit sees each frame's f on its own unless asked.
+    tracked_fit = a.track_in_fit and a.track_weight > 0
+    fs = locate_tracked(vision, loc, x, episode) if tracked_fit else locate(vision, loc, x)
     a.mirror_f_centre = 0.5
     if a.policy_steps > 0 and a.policy_mirror:
         offset = mirror_offset(fs, c, episode, meta["view_mm"], a.mirror_about, a.data)
@@ -652,8 +717,8 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
     print(f"{tag} teacher-forced train accuracy per head {[round(v, 3) for v in fit]}")
     val = None
     if held_out is not None:
-        vx, vc, vcls, vtgt, *_ = held_out
-        vfs = locate(vision, loc, vx)
+        vx, vc, vcls, vtgt, *_, vep = held_out
+        vfs = locate_tracked(vision, loc, vx, vep) if a.track_in_fit else locate(vision, loc, vx)
         val = {"frames": len(vx), "f_error": float((vfs - vtgt).norm(dim=1).mean()),
                "head_accuracy": head_accuracy(policy, vfs, vc, vcls, one_hot_prev(vcls))}
         print(f"{tag} held-out {a.val}: {val['frames']} frames, mean |f - target| {val['f_error']:.3f}, "
@@ -677,6 +742,8 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                 **({"policy_also": recipe.relative(a.policy_also)} if a.policy_also else {}), **({"sharpen": a.sharpen} if a.sharpen != 1.0 else {}),
                 **({"refine": a.refine, "refine_weight": a.refine_weight} if a.refine > 0 else {}),
                 **({"refine_centre": a.refine_centre} if a.refine > 0 and a.refine_centre != "f" else {}),
+                **({"track_weight": a.track_weight, "track_sigma": a.track_sigma, "track_in_fit": a.track_in_fit}
+                   if a.track_weight > 0 else {}),
                 **({"approach_only": True} if a.approach_only else {}), "lr_policy_e2e": a.lr_policy_e2e, "kept_step": kept_step, "trained": True,
                 "seconds": round(time.time() - t0), "train_head_accuracy": fit, "policy_steps": a.policy_steps, "policy_ensemble": a.policy_ensemble,
                 "policy_shift_mm": a.policy_shift, **({"policy_input": a.policy_input} if a.policy_input != "absolute" else {}),

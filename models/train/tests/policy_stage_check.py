@@ -13,6 +13,9 @@
 - `RelativePolicy`: the point below the tip, in unit image coordinates, is where the camera
   (sim/camera.rs: u from y_left to y_right, v from x_far to x_near) draws an object at the
   tip's x, y; with f on that point the policy's first layer sees 0 for f.
+- `DisplacementPolicy`: with the gripper open its actions are those of the same placement with
+  the table moved (tip and f together through the camera), and with it closed they are not
+  (the carry needs the tip's place).
 
 Exits non-zero naming the first mismatch.
 """
@@ -25,7 +28,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from mial_train.augment import mirror_scene, reverse_x  # noqa: E402
-from mial_train.train_imitation import RelativePolicy  # noqa: E402
+from mial_train.train_imitation import DisplacementPolicy, RelativePolicy  # noqa: E402
 
 VIEW = {"x_near": 0.0, "x_far": 370.0, "y_left": 185.0, "y_right": -185.0}  # sim/task.rs TASK_VIEW
 STEP_MM = 10.0
@@ -67,6 +70,25 @@ def check_reverse_x(tx, ty, px, c, cls, prev) -> int:
     return 0
 
 
+def check_displacement(tx, ty, px, py, prev) -> int:
+    """`DisplacementPolicy` against the moved table (module docstring)."""
+    torch.manual_seed(3)
+    policy = DisplacementPolicy(torch.tensor([22.0, 0.0, 4.0, 0.3]), torch.tensor([4.0, 8.0, 2.0, 0.5]), VIEW)
+    dx, dy = torch.rand(len(tx)) * 80 - 40, torch.rand(len(tx)) * 80 - 40
+    for closed, should_move in ((0.0, False), (1.0, True)):
+        def logits(sx, sy):
+            f = torch.stack(pixel(tx + sx, ty + sy), dim=1)
+            c = torch.stack([(px + sx) / 10, (py + sy) / 10, torch.full_like(px, 3.0), torch.full_like(px, closed)], dim=1)
+            with torch.no_grad():
+                return policy(f, c, prev)
+        moved = (logits(dx, dy) - logits(0.0, 0.0)).abs().max()
+        if not torch.isfinite(moved) or (moved > 1e-4) != should_move:
+            state = "closed" if closed else "open"
+            print(f"FAIL DisplacementPolicy, gripper {state}: moving the table changes its logits by {float(moved):.2e}")
+            return 1
+    return 0
+
+
 def main() -> int:
     g = torch.Generator().manual_seed(0)
     n = 512
@@ -105,7 +127,10 @@ def main() -> int:
     if not torch.allclose(tip, want, atol=1e-6):
         print(f"FAIL RelativePolicy: the point below the tip is off by {float((tip - want).abs().max()):.2e}")
         return 1
-    print("ok: mirror_scene is the mirrored table, reverse_x the target reflected about the tip; RelativePolicy's tip point is the camera's")
+    if check_displacement(tx, ty, px, py, prev):
+        return 1
+    print("ok: mirror_scene is the mirrored table, reverse_x the target reflected about the tip; RelativePolicy's tip "
+          "point is the camera's; DisplacementPolicy moves with the table while open")
     return 0
 
 

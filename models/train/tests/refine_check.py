@@ -4,7 +4,9 @@ sum_k r_k g_k over the (2R+1)^2 cells around the cell f falls in (floor(f * n), 
 the map), clipped at the edges, and f its centroid of cell centres; with the peak centre,
 around the first cell in raster layout of the largest first-softmax logit. Random g of 1 and 3
 channels, f anywhere including outside [0, 1] and on the edge cells; the graph itself under
-onnxruntime, an outside runtime, as well as under PyTorch.
+onnxruntime, an outside runtime, as well as under PyTorch. Also `--track-weight`
+(Localizer.track_bias, run by mial's localize::track): the first softmax with the bump
+A exp(-d^2 / 2 S^2) around the last f, d in cells, against the same kind of loop.
 
     cd models/train && VENV/bin/python tests/refine_check.py
 
@@ -45,9 +47,38 @@ def main() -> int:
         for channels, (h, w), r in ((1, (24, 24), 2), (3, (7, 11), 1), (1, (24, 24), 4)):
             if not check(rng, centre, channels, h, w, r):
                 return 1
-    print("ok: Localizer.refine (window at f and at the peak) and its ONNX graph under onnxruntime match "
-          "the direct loop")
+    if not check_track(rng):
+        return 1
+    print("ok: Localizer.refine (window at f and at the peak) and its ONNX graph under onnxruntime, and the "
+          "tracked softmax, match the direct loop")
     return 0
+
+
+def check_track(rng) -> bool:
+    """The tracked first softmax (no refinement) against a float64 loop over the cells."""
+    for h, w, a, sig in ((24, 24, 20.0, 2.0), (7, 11, 300.0, 0.7)):
+        loc = Localizer(1, h, w, "score")
+        with torch.no_grad():
+            loc.conv.weight.fill_(80.0)
+            loc.score_weight.fill_(-120.0)
+        loc.track_weight, loc.track_sigma = a, sig
+        g = rng.uniform(-1, 1, (1, 1, h, w)).astype(np.float32)
+        last = rng.uniform(-0.1, 1.1, 2).astype(np.float32)
+        with torch.no_grad():
+            got = loc(torch.from_numpy(g), last=torch.from_numpy(last)[None])[0].numpy()
+        z = np.empty(h * w)
+        for i in range(h):
+            for j in range(w):
+                d2 = (((j + 0.5) / w - last[0]) * w) ** 2 + (((i + 0.5) / h - last[1]) * h) ** 2
+                z[i * w + j] = 80.0 * g[0, 0, i, j] - 120.0 * (i * w + j) / (h * w - 1) + a * np.exp(-d2 / (2 * sig ** 2))
+        p = np.exp(z - z.max())
+        p /= p.sum()
+        want = np.array([sum(p[i * w + j] * (j + 0.5) / w for i in range(h) for j in range(w)),
+                         sum(p[i * w + j] * (i + 0.5) / h for i in range(h) for j in range(w))])
+        if not np.all(np.abs(got - want) < 1e-4):
+            print(f"FAIL track {h}x{w} A {a} S {sig}: {got} against the loop's {want}")
+            return False
+    return True
 
 
 def check(rng, centre: str, channels: int, h: int, w: int, r: int) -> bool:
