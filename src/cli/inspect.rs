@@ -97,6 +97,10 @@ pub fn run(dir: &Path, json: bool, out: &mut impl Write) -> Result<(), CliError>
                 };
                 writeln!(out, "          f refined in the {side}×{side} cells around {at}, weights {:?}", r.weights)?;
             }
+            if let Some(t) = &s.track {
+                let (a, sigma) = (t.weight, t.sigma);
+                writeln!(out, "          the last frame's instance kept ahead: +{a}·exp(−d²/2σ²), σ {sigma} cells")?;
+            }
         }
         LocalizationSpec::Regression { method } => writeln!(out, "localize  regression inside vision.onnx ({method})")?,
     }
