@@ -75,7 +75,11 @@ class RelativePolicy(NormalisedPolicy):
 
     def forward(self, f, c, prev):
         tip = c[:, [1, 0]] * self.tip_scale - self.tip_origin
-        return Policy.forward(self, (f - tip) / 0.25, (c - self.c_mean) / self.c_std, prev)
+        return Policy.forward(self, (f - tip) / 0.25, self.state(c), prev)
+
+    def state(self, c):
+        """What the first layer sees of the state: all of it, standardised."""
+        return (c - self.c_mean) / self.c_std
 
 
 class DisplacementPolicy(RelativePolicy):
@@ -92,12 +96,10 @@ class DisplacementPolicy(RelativePolicy):
     table as an input"): f's error from its apple depends on where in the image the apple lies,
     and the tip's place is what lets the policy correct for it."""
 
-    def forward(self, f, c, prev):
-        tip = c[:, [1, 0]] * self.tip_scale - self.tip_origin
-        s = (c - self.c_mean) / self.c_std
+    def state(self, c):
+        s = super().state(c)
         closed = (c[:, 3:4] >= 0.5).to(s.dtype)
-        s = torch.cat([s[:, :2] * closed, s[:, 2:]], dim=1)
-        return Policy.forward(self, (f - tip) / 0.25, s, prev)
+        return torch.cat([s[:, :2] * closed, s[:, 2:]], dim=1)
 
 
 # The largest offset across the image (unit image coordinates) `--policy-mirror` accepts: the
