@@ -72,24 +72,40 @@ def mirror_scene(fs, c, cls, prev, view: dict, gen, f_centre: float = 0.5):
     return f2, c2, cls2, prev2
 
 
-def reverse_x(fs, c, cls, prev, view: dict, gen, f_offset_v: float = 0.0):
+def reverse_x(fs, c, cls, prev, view: dict, gen, f_offset_v: float = 0.0, min_v: float = 0.0,
+              moving_only: bool = False, append: bool = False):
     """Half the frames seen with the target's displacement from the tip along the table's x
     reversed (`--policy-reverse-x`): f's v mirrored about the image point below the tip (plus
     f's own offset down the image, so an f on the tip's apple stays on it), the demonstrated dx
     and the teacher-forced dx slots of `prev` reversed, the tip where it was. Valid where the
     expert's move along x depends only on the target relative to the tip, the same on either
-    side of it: reach (sim::task::Task::expert). Why: the demonstrations start at HOME and their
-    targets lie mostly beyond it, so a target nearer the robot than the tip is a displacement
-    the policy seldom saw (table2.md, "f to a fraction of a cell, and a target behind the
-    tip"); this turns each far one into
-    a near one. A frame whose mirrored f would leave the image stays as it was."""
+    side of it: reach, and pick-and-place on its way to the apple (sim::task::Task::expert;
+    the frames with the gripper closed carry to a line and stay as they were). Why: the
+    demonstrations start at HOME and their targets lie mostly beyond it, so a target nearer the
+    robot than the tip is a displacement the policy seldom saw (table2.md, "f to a fraction of
+    a cell, and a target behind the tip"); this turns each far one into a near one. A frame
+    whose mirrored f would leave the image, or whose f lies within `min_v` of the image (down
+    it) of the point it is mirrored about -- the gripper over the apple, where f's error is not
+    the same on both sides -- stays as it was; with `moving_only`, so does every frame where the
+    expert did not move along x (centred over its apple, where f may have left it for another
+    instance while the gripper hides it). With `append`, every frame stays as it was and each one
+    that may be reversed is added reversed after them (the frames of targets beyond the tip keep
+    their full weight)."""
     tip_v = tip_point(c, view)[:, 1]
+    d = fs[:, 1] - (tip_v + f_offset_v)
     v2 = 2.0 * (tip_v + f_offset_v) - fs[:, 1]
-    m = (torch.rand(len(fs), generator=gen) < 0.5) & (v2 >= 0.0) & (v2 <= 1.0)
+    m = (v2 >= 0.0) & (v2 <= 1.0) & (c[:, 3] < 0.5) & (d.abs() >= min_v)
+    if not append:
+        m &= torch.rand(len(fs), generator=gen) < 0.5
+    if moving_only:
+        m &= cls[:, 0] != 1  # dx class 1 is dx = 0
     f2, cls2, prev2 = fs.clone(), cls.clone(), prev.clone()
     f2[m, 1] = v2[m]
     cls2[m, 0] = 2 - cls2[m, 0]  # dx classes -1, 0, +1 -> +1, 0, -1
     prev2[m, 0:3] = prev2[m, 0:3].flip(1)  # the dx head's one-hot slots (model.HEAD_SIZES)
+    if append:
+        return (torch.cat([fs, f2[m]]), torch.cat([c, c[m]]), torch.cat([cls, cls2[m]]),
+                torch.cat([prev, prev2[m]]))
     return f2, c, cls2, prev2
 
 

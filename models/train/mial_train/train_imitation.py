@@ -127,6 +127,30 @@ def f_offset(fs, c, episode, view: dict, axis: int, cls=None) -> float:
     return float((fs[at, axis] - tip_point(c[at], view)[:, axis]).median())
 
 
+def approach_offset(fs, c, episode, view: dict) -> float:
+    """f's offset down the image for `--reverse-about approach`: the median over the
+    demonstrations of the first frame's f (the arm at its start, nothing over the apple) minus
+    the image point below the tip where the expert's approach ends -- the first frame with the
+    gripper closed (pick-and-place closes only once centred within half a step), else the
+    episode's last (reach ends within its 2 cm). Read at the first lowering frame instead
+    (`lowering`), f is where the network puts an apple the gripper is coming over."""
+    firsts, ends = [], []
+    for e in np.unique(episode):
+        idx = np.nonzero(episode == e)[0]
+        closed = idx[(c[idx, 3] >= 0.5).numpy()]
+        firsts.append(idx[0])
+        ends.append(closed[0] if len(closed) else idx[-1])
+    tip_v = tip_point(c[torch.as_tensor(ends)], view)[:, 1]
+    return float((fs[torch.as_tensor(firsts), 1] - tip_v).median())
+
+
+def reverse_args(a, view: dict) -> tuple[float, float, bool, bool] | None:
+    """`augment.reverse_x`'s offset, least displacement (unit image), frame choice and mode."""
+    if not a.policy_reverse_x:
+        return None
+    return a.reverse_offset_v, a.reverse_min_mm / abs(view["x_near"] - view["x_far"]), a.reverse_moving, a.reverse_append
+
+
 def mirror_offset(fs, c, episode, view: dict, about: str, data) -> float:
     """f's offset across the image, for `--policy-mirror`; with `--mirror-about camera`, refuses
     a network whose f sits farther than MIRROR_OFFSET_LIMIT off its apple across the image. The
@@ -262,8 +286,10 @@ def head_accuracy(policy, fs, c, cls, prev) -> list[float]:
 
 def fit_policy(policy, fs, c, cls, prev, steps: int, lr: float, tag: str,
                view: dict | None = None, shift_mm: float = 0.0, seed: int = 0, mirror: float | None = None,
-               reverse: float | None = None, cosine: bool = False) -> None:
-    opt = torch.optim.Adam(policy.parameters(), lr=lr)
+               reverse: tuple[float, float, bool, bool] | None = None, cosine: bool = False, decay: float = 0.0) -> None:
+    # AdamW only when asked: plain Adam keeps every recipe's fit as it was.
+    opt = torch.optim.AdamW(policy.parameters(), lr=lr, weight_decay=decay) if decay > 0 else \
+        torch.optim.Adam(policy.parameters(), lr=lr)
     gen = torch.Generator().manual_seed(seed)
     policy.train()
     for step in range(1, steps + 1):
@@ -273,7 +299,7 @@ def fit_policy(policy, fs, c, cls, prev, steps: int, lr: float, tag: str,
             opt.param_groups[0]["lr"] = lr * 0.5 * (1.0 + math.cos(math.pi * (step - 1) / steps))
         f1, c1, cls1, prev1 = (fs, c, cls, prev) if mirror is None else mirror_scene(fs, c, cls, prev, view, gen, mirror)
         if reverse is not None:
-            f1, c1, cls1, prev1 = reverse_x(f1, c1, cls1, prev1, view, gen, reverse)
+            f1, c1, cls1, prev1 = reverse_x(f1, c1, cls1, prev1, view, gen, *reverse)
         if shift_mm > 0:
             f1, c1 = shift_scene(f1, c1, view, shift_mm, gen)
         logits = policy(f1, c1, prev1)
@@ -298,7 +324,7 @@ def fit_policies(a, policy, fs, c, cls, prev, meta, tag):
         fit_policy(member, fs, c, cls, prev, a.policy_steps, a.lr_policy, name,
                    view=meta["view_mm"], shift_mm=a.policy_shift, seed=a.seed + k,
                    mirror=a.mirror_f_centre if a.policy_mirror else None,
-                   reverse=a.reverse_offset_v if a.policy_reverse_x else None, cosine=a.policy_cosine)
+                   reverse=reverse_args(a, meta["view_mm"]), cosine=a.policy_cosine, decay=a.policy_decay)
     return policy if len(members) == 1 else PolicyEnsemble(members).eval()
 
 
@@ -418,6 +444,9 @@ def parser() -> argparse.ArgumentParser:
                          "others fresh) and export their mixture as one policy.onnx (beyond the paper; 1: off). "
                          "Measured on reach, K = 5: no gain (docs/experiments/table2.md)")
     ap.add_argument("--lr-policy", type=float, default=3e-3, help="Adam lr of the --policy-steps stage")
+    ap.add_argument("--policy-decay", type=float, default=0.0, metavar="W",
+                    help="--policy-steps with AdamW's decoupled weight decay W (default 0: plain Adam; beyond "
+                         "the paper)")
     ap.add_argument("--policy-cosine", action=argparse.BooleanOptionalAction, default=False,
                     help="decay --lr-policy to 0 on a half cosine over --policy-steps (default: constant). "
                          "Measured, in no recipe: pick-and-place policy seeds 0-3 on 200 validation layouts "
@@ -436,7 +465,20 @@ def parser() -> argparse.ArgumentParser:
                     help="--policy-steps sees half the frames with the target's displacement from the tip along "
                          "the table's x reversed (f's v mirrored about the point below the tip plus f's own offset, "
                          "dx reversed; beyond the paper). Only where the expert's move along x is the same on "
-                         "either side of the tip: reach, not push or pick-place")
+                         "either side of the tip: reach and pick-place (its frames with the gripper open), not push")
+    ap.add_argument("--reverse-about", choices=["lowering", "approach"], default="lowering",
+                    help="where --policy-reverse-x reads f's offset down the image: at the demonstrations' first "
+                         "lowering frames (default), or the first frame's f against the tip where the approach "
+                         "ends (the grasp, or reach's last frame), where nothing covers the apple")
+    ap.add_argument("--reverse-min-mm", type=float, default=0.0, metavar="MM",
+                    help="--policy-reverse-x leaves a frame as it was when its target lies within MM of the tip "
+                         "along x, where the gripper covers the apple (default 0: every frame)")
+    ap.add_argument("--reverse-moving", action=argparse.BooleanOptionalAction, default=False,
+                    help="--policy-reverse-x only on frames where the expert moved along x (default: every "
+                         "frame with the gripper open)")
+    ap.add_argument("--reverse-append", action=argparse.BooleanOptionalAction, default=False,
+                    help="--policy-reverse-x keeps every frame as it was and adds the reversed ones after them "
+                         "(default: half the frames replaced by their reversal each step)")
     ap.add_argument("--mirror-about", choices=["camera", "f"], default="camera",
                     help="--policy-mirror's line for f: the camera's centre column (camera; refused when f sits "
                          "more than 0.04 of the image off its apple across, read from the demonstrations' last "
@@ -575,10 +617,10 @@ def main(argv=None) -> int:
         sys.exit("--track-in-fit: fits the policy stage on tracked f; give --track-weight A too")
     if a.refine_centre != "f" and a.refine == 0:
         sys.exit(f"--refine-centre {a.refine_centre}: places --refine's window; give --refine R too")
-    if a.policy_reverse_x and (meta.get("task") != "reach" or a.policy_also is not None):
+    if a.policy_reverse_x and (meta.get("task") not in ("reach", "pick-place") or a.policy_also is not None):
         sys.exit(f"--policy-reverse-x: {a.data} is {meta.get('task')!r} demonstrations{' with --policy-also' if a.policy_also else ''}; "
-                 "only reach's moves along x are the same either side of the tip (push approaches from one "
-                 "side, pick-and-place carries to a line)")
+                 "only reach's and pick-and-place's moves along x are the same either side of the tip (push "
+                 "approaches from one side)")
     if a.vision_from is not None:
         a.vision_from = recipe.in_repository(a.vision_from)  # resolved once: loaded and recorded
         read_trunk(trunk, loc, a.vision_from)
@@ -701,8 +743,12 @@ def main(argv=None) -> int:
         a.mirror_f_centre += offset if a.mirror_about == "f" else 0.0
     a.reverse_offset_v = 0.0
     if a.policy_steps > 0 and a.policy_reverse_x:
-        a.reverse_offset_v = f_offset(fs, c, episode, meta["view_mm"], 1, cls)
-        print(f"--policy-reverse-x: f's offset down the image, at the demonstrations' first lowering frames: "
+        if a.reverse_about == "lowering":
+            a.reverse_offset_v = f_offset(fs, c, episode, meta["view_mm"], 1, cls)
+        else:
+            a.reverse_offset_v = approach_offset(fs, c, episode, meta["view_mm"])
+        print(f"--policy-reverse-x: f's offset down the image, at the demonstrations' "
+              f"{'first lowering frames' if a.reverse_about == 'lowering' else 'first frames against the approach end'}: "
               f"{a.reverse_offset_v:+.3f}", flush=True)
     if a.policy_steps > 0:
         policy = fit_policies(a, policy, *policy_frames(a, vision, loc, (fs, c, cls, prev), meta), meta, tag)
@@ -748,10 +794,12 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                    if a.track_weight > 0 else {}),
                 **({"approach_only": True} if a.approach_only else {}), "lr_policy_e2e": a.lr_policy_e2e, "kept_step": kept_step, "trained": True,
                 "seconds": round(time.time() - t0), "train_head_accuracy": fit, "policy_steps": a.policy_steps, "policy_ensemble": a.policy_ensemble,
-                "policy_shift_mm": a.policy_shift, **({"policy_input": a.policy_input} if a.policy_input != "absolute" else {}),
+                "policy_shift_mm": a.policy_shift, **({"policy_decay": a.policy_decay} if a.policy_decay > 0 else {}), **({"policy_input": a.policy_input} if a.policy_input != "absolute" else {}),
                 **({"policy_mirror": True, "mirror_about": a.mirror_about, "mirror_f_centre": a.mirror_f_centre}
                    if a.policy_mirror else {}),
-                **({"policy_reverse_x": True, "reverse_offset_v": a.reverse_offset_v} if a.policy_reverse_x else {}),
+                **({"policy_reverse_x": True, "reverse_offset_v": a.reverse_offset_v, "reverse_about": a.reverse_about,
+                    "reverse_min_mm": a.reverse_min_mm, "reverse_moving": a.reverse_moving,
+                    "reverse_append": a.reverse_append} if a.policy_reverse_x else {}),
                 **({f"val_{k}": v for k, v in val.items()} if val else {}), "torch": torch.__version__})
     print(f"wrote {a.out} in {time.time() - t0:.0f}s")
 

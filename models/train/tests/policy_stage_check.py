@@ -10,6 +10,11 @@
 - `reverse_x`: a reversed frame is the frame of the target reflected about the tip along
   the table's x (f's v, and dx by the expert's rule for it), also for a network whose f sits
   off its apple down the image; frames whose reflection would leave the image stay.
+- `reverse_x`'s choices of frame: none with the gripper closed (the carry to the drop line),
+  none within `min_v` of the tip along x, none the expert did not move along x with
+  `moving_only`; with `append` every frame kept as it was and each one that may be reversed
+  added after them, reversed as above. `approach_offset` reads back an offset planted between
+  the first frame's f and the tip where the gripper first closes.
 - `RelativePolicy`: the point below the tip, in unit image coordinates, is where the camera
   (sim/camera.rs: u from y_left to y_right, v from x_far to x_near) draws an object at the
   tip's x, y; with f on that point the policy's first layer sees 0 for f.
@@ -28,7 +33,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from mial_train.augment import mirror_scene, reverse_x  # noqa: E402
-from mial_train.train_imitation import DisplacementPolicy, RelativePolicy  # noqa: E402
+from mial_train.train_imitation import DisplacementPolicy, RelativePolicy, approach_offset  # noqa: E402
 
 VIEW = {"x_near": 0.0, "x_far": 370.0, "y_left": 185.0, "y_right": -185.0}  # sim/task.rs TASK_VIEW
 STEP_MM = 10.0
@@ -67,6 +72,49 @@ def check_reverse_x(tx, ty, px, c, cls, prev) -> int:
             if not torch.allclose(got.float(), exp.float(), atol=1e-5):
                 print(f"FAIL reverse_x (offset {off}): {name} is not the reflected placement's")
                 return 1
+    return 0
+
+
+def check_reverse_choices(tx, ty, px, c, prev) -> int:
+    """`reverse_x`'s frame choices and `approach_offset` (module docstring)."""
+    n, off = len(tx), 0.03
+    f = torch.stack(pixel(tx, ty), dim=1) + torch.tensor([0.0, off])
+    cls = torch.zeros(n, 4, dtype=torch.long)
+    cls[:, 0] = expert_dy(tx, px) + 1
+    prev_x = torch.zeros_like(prev)
+    prev_x[torch.arange(n), cls[:, 0]] = 1.0
+    closed = c.clone()
+    closed[: n // 2, 3] = 1.0
+    min_v = 40.0 / 370.0
+    f2, _, cls2, _ = reverse_x(f, closed, cls, prev_x, VIEW, torch.Generator().manual_seed(4), off, min_v, True)
+    moved = f2[:, 1] != f[:, 1]
+    near = (tx - px).abs() < 40.0 - 1e-3
+    if moved[: n // 2].any() or (moved & near).any() or (moved & (cls[:, 0] == 1)).any() or not moved.any():
+        print("FAIL reverse_x: reversed a frame with the gripper closed, within min_v of the tip or with dx 0")
+        return 1
+    fa, ca, clsa, preva = reverse_x(f, c, cls, prev_x, VIEW, torch.Generator().manual_seed(4), off, 0.0, False, True)
+    rx = 2 * px - tx
+    v = pixel(rx, ty)[1] + off
+    eligible = (v >= 0.0) & (v <= 1.0)
+    want_f = torch.stack(pixel(rx, ty), dim=1)[eligible] + torch.tensor([0.0, off])
+    if (len(fa) != n + int(eligible.sum()) or not torch.equal(fa[:n], f) or not torch.equal(clsa[:n], cls)
+            or not torch.equal(ca[n:], c[eligible]) or not torch.allclose(fa[n:], want_f, atol=1e-5)
+            or not torch.equal(clsa[n:, 0], expert_dy(rx, px)[eligible] + 1)
+            or not torch.equal(preva[n:, 0:3].argmax(1), clsa[n:, 0])):
+        print("FAIL reverse_x --reverse-append: the frames kept or the ones added are not the reflected placements")
+        return 1
+    # Two episodes of three frames: the apple at (250, 40) and (180, -60) mm, the tip over it where
+    # the gripper first closes (the second frame; the third carries it away), f planted `off`
+    # down the image from the apple.
+    episode = torch.tensor([0, 0, 0, 1, 1, 1]).numpy()
+    apples = torch.tensor([[250.0, 40.0], [180.0, -60.0]])
+    fe = torch.stack(pixel(apples[:, 0], apples[:, 1]), dim=1).repeat_interleave(3, 0) + torch.tensor([0.0, off])
+    ce = torch.tensor([[22.0, 0.0, 6.0, 0.0], [25.0, 4.0, 2.0, 1.0], [21.0, -9.0, 6.0, 1.0],
+                       [22.0, 0.0, 6.0, 0.0], [18.0, -6.0, 2.0, 1.0], [14.0, -15.0, 6.0, 1.0]])
+    got = approach_offset(fe, ce, episode, VIEW)
+    if abs(got - off) > 1e-5:
+        print(f"FAIL approach_offset: read {got:+.5f}, planted {off:+.5f}")
+        return 1
     return 0
 
 
@@ -119,7 +167,7 @@ def main() -> int:
     if not torch.allclose(f3, torch.stack(pixel(tx, my), dim=1) + torch.tensor([off, 0.0]), atol=1e-5):
         print("FAIL mirror_scene about f's own line: the offset does not stay with the mirrored apple")
         return 1
-    if check_reverse_x(tx, ty, px, c, cls, prev):
+    if check_reverse_x(tx, ty, px, c, cls, prev) or check_reverse_choices(tx, ty, px, c, prev):
         return 1
     policy = RelativePolicy(torch.zeros(4), torch.ones(4), VIEW)
     tip = c[:, [1, 0]] * policy.tip_scale - policy.tip_origin
@@ -129,8 +177,9 @@ def main() -> int:
         return 1
     if check_displacement(tx, ty, px, py, prev):
         return 1
-    print("ok: mirror_scene is the mirrored table, reverse_x the target reflected about the tip; RelativePolicy's tip "
-          "point is the camera's; DisplacementPolicy moves with the table while open")
+    print("ok: mirror_scene is the mirrored table, reverse_x the target reflected about the tip (its frame choices, "
+          "appended or in place); approach_offset reads the planted offset; RelativePolicy's tip point is the camera's; "
+          "DisplacementPolicy moves with the table while open")
     return 0
 
 
