@@ -298,6 +298,31 @@ class PolicyEnsemble(nn.Module):
         return torch.cat(heads, dim=1)
 
 
+class GatedPolicy(nn.Module):
+    """Two policies fitted on the same f and state, exported as one policy.onnx with the same
+    contract: `behind`'s logits where f lies more than `margin` (unit image) below the image
+    point under the tip plus f's own offset down the image -- the target nearer the robot than
+    the tip along the table's x -- and `ahead`'s elsewhere (`--policy-gate-reverse`, beyond the
+    paper). Why: the policy stage fitted with `--policy-reverse-x` learns the targets behind the
+    tip that the demonstrations hardly show and loses on the others (table2.md, "Targets behind
+    the tip, once more"); the gate keeps each where it was the better. The gate reads only f and
+    the state, so every head of one decision sees the same member."""
+
+    def __init__(self, ahead: nn.Module, behind: nn.Module, view: dict, f_offset_v: float, margin: float):
+        super().__init__()
+        self.ahead, self.behind = ahead, behind
+        self.offsets = ahead.offsets
+        dv = view["x_near"] - view["x_far"]
+        # The tip's v, unit image, from its x in cm (augment.calibration's v row), plus the offset.
+        self.v_scale, self.v_origin = 10.0 / dv, view["x_far"] / dv - f_offset_v
+        self.margin = margin
+
+    def forward(self, f: torch.Tensor, c: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
+        tip_v = c[:, 0:1] * self.v_scale - self.v_origin
+        back = (f[:, 1:2] - tip_v) > self.margin
+        return torch.where(back, self.behind(f, c, prev), self.ahead(f, c, prev))
+
+
 class Vision(nn.Module):
     """What vision.onnx computes: the trunk, and for the regression baselines their head too
     (then the graph's output is f instead of g)."""

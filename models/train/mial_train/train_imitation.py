@@ -36,7 +36,7 @@ from .augment import (calibration, mirror_scene, occlude, occlude_at, reverse_x,
 from .bundle import read_policy, read_trunk, write_bundle
 from .loop import (Batch, add_live_range_args, add_loop_args, entropy_floor_penalty, level_cap_penalty,
                    live_range_penalty, peak_up_penalty, skewness)
-from .model import HEAD_SIZES, Localizer, Policy, PolicyEnsemble, Regression, Trunk, Vision, exported_layer
+from .model import HEAD_SIZES, GatedPolicy, Localizer, Policy, PolicyEnsemble, Regression, Trunk, Vision, exported_layer
 
 MEAN, STD = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
 # Action values of each head (bundle.ACTION_HEADS) -> class index.
@@ -325,7 +325,25 @@ def fit_policies(a, policy, fs, c, cls, prev, meta, tag):
                    view=meta["view_mm"], shift_mm=a.policy_shift, seed=a.seed + k,
                    mirror=a.mirror_f_centre if a.policy_mirror else None,
                    reverse=reverse_args(a, meta["view_mm"]), cosine=a.policy_cosine, decay=a.policy_decay)
+    if a.policy_gate_reverse is not None:
+        return gate_reverse(a, policy, fs, c, cls, prev, meta, tag)
     return policy if len(members) == 1 else PolicyEnsemble(members).eval()
+
+
+def gate_reverse(a, ahead, fs, c, cls, prev, meta, tag):
+    """--policy-gate-reverse MM: a second policy, fitted with the x reversal (the options of
+    --policy-reverse-x, which are on for it alone), for targets more than MM behind the tip."""
+    torch.manual_seed(a.seed)
+    behind = new_policy(a, ahead.c_mean, ahead.c_std, meta)
+    view = meta["view_mm"]
+    fit_policy(behind, fs, c, cls, prev, a.policy_steps, a.lr_policy, f"{tag} behind the tip",
+               view=view, shift_mm=a.policy_shift, seed=a.seed,
+               mirror=a.mirror_f_centre if a.policy_mirror else None,
+               reverse=(a.reverse_offset_v, a.reverse_min_mm / abs(view["x_near"] - view["x_far"]),
+                        a.reverse_moving, a.reverse_append),
+               cosine=a.policy_cosine, decay=a.policy_decay)
+    margin = a.policy_gate_reverse / abs(view["x_near"] - view["x_far"])
+    return GatedPolicy(ahead, behind, view, a.reverse_offset_v, margin).eval()
 
 
 def policy_frames(a, vision, loc, frames, meta):
@@ -466,6 +484,11 @@ def parser() -> argparse.ArgumentParser:
                          "the table's x reversed (f's v mirrored about the point below the tip plus f's own offset, "
                          "dx reversed; beyond the paper). Only where the expert's move along x is the same on "
                          "either side of the tip: reach and pick-place (its frames with the gripper open), not push")
+    ap.add_argument("--policy-gate-reverse", type=float, default=None, metavar="MM",
+                    help="export two policy stages as one policy.onnx: the plain one, and one fitted with the x "
+                         "reversal (--reverse-about / --reverse-min-mm / --reverse-moving / --reverse-append) used "
+                         "where f puts the target more than MM nearer the robot than the tip (beyond the paper; "
+                         "default off)")
     ap.add_argument("--reverse-about", choices=["lowering", "approach"], default="lowering",
                     help="where --policy-reverse-x reads f's offset down the image: at the demonstrations' first "
                          "lowering frames (default), or the first frame's f against the tip where the approach "
@@ -617,7 +640,11 @@ def main(argv=None) -> int:
         sys.exit("--track-in-fit: fits the policy stage on tracked f; give --track-weight A too")
     if a.refine_centre != "f" and a.refine == 0:
         sys.exit(f"--refine-centre {a.refine_centre}: places --refine's window; give --refine R too")
-    if a.policy_reverse_x and (meta.get("task") not in ("reach", "pick-place") or a.policy_also is not None):
+    if a.policy_gate_reverse is not None and (a.policy_reverse_x or a.policy_ensemble > 1 or a.policy_steps == 0
+                                              or not 0.0 <= a.policy_gate_reverse <= 100.0):
+        sys.exit(f"--policy-gate-reverse {a.policy_gate_reverse}: 0 to 100 mm, with --policy-steps, and neither "
+                 "--policy-reverse-x (the plain stage stays plain) nor --policy-ensemble")
+    if (a.policy_reverse_x or a.policy_gate_reverse is not None) and (meta.get("task") not in ("reach", "pick-place") or a.policy_also is not None):
         sys.exit(f"--policy-reverse-x: {a.data} is {meta.get('task')!r} demonstrations{' with --policy-also' if a.policy_also else ''}; "
                  "only reach's and pick-and-place's moves along x are the same either side of the tip (push "
                  "approaches from one side)")
@@ -742,7 +769,7 @@ def main(argv=None) -> int:
         offset = mirror_offset(fs, c, episode, meta["view_mm"], a.mirror_about, a.data)
         a.mirror_f_centre += offset if a.mirror_about == "f" else 0.0
     a.reverse_offset_v = 0.0
-    if a.policy_steps > 0 and a.policy_reverse_x:
+    if a.policy_steps > 0 and (a.policy_reverse_x or a.policy_gate_reverse is not None):
         if a.reverse_about == "lowering":
             a.reverse_offset_v = f_offset(fs, c, episode, meta["view_mm"], 1, cls)
         else:
@@ -797,9 +824,10 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                 "policy_shift_mm": a.policy_shift, **({"policy_decay": a.policy_decay} if a.policy_decay > 0 else {}), **({"policy_input": a.policy_input} if a.policy_input != "absolute" else {}),
                 **({"policy_mirror": True, "mirror_about": a.mirror_about, "mirror_f_centre": a.mirror_f_centre}
                    if a.policy_mirror else {}),
+                **({"policy_gate_reverse_mm": a.policy_gate_reverse} if a.policy_gate_reverse is not None else {}),
                 **({"policy_reverse_x": True, "reverse_offset_v": a.reverse_offset_v, "reverse_about": a.reverse_about,
                     "reverse_min_mm": a.reverse_min_mm, "reverse_moving": a.reverse_moving,
-                    "reverse_append": a.reverse_append} if a.policy_reverse_x else {}),
+                    "reverse_append": a.reverse_append} if a.policy_reverse_x or a.policy_gate_reverse is not None else {}),
                 **({f"val_{k}": v for k, v in val.items()} if val else {}), "torch": torch.__version__})
     print(f"wrote {a.out} in {time.time() - t0:.0f}s")
 

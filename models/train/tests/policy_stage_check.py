@@ -14,7 +14,9 @@
   none within `min_v` of the tip along x, none the expert did not move along x with
   `moving_only`; with `append` every frame kept as it was and each one that may be reversed
   added after them, reversed as above. `approach_offset` reads back an offset planted between
-  the first frame's f and the tip where the gripper first closes.
+  the first frame's f and the tip where the gripper first closes. `GatedPolicy` answers with
+  its `behind` member exactly where the target (f less its offset) lies more than the margin
+  nearer the robot than the tip along x.
 - `RelativePolicy`: the point below the tip, in unit image coordinates, is where the camera
   (sim/camera.rs: u from y_left to y_right, v from x_far to x_near) draws an object at the
   tip's x, y; with f on that point the policy's first layer sees 0 for f.
@@ -33,6 +35,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from mial_train.augment import mirror_scene, reverse_x  # noqa: E402
+from mial_train.model import GatedPolicy  # noqa: E402
 from mial_train.train_imitation import DisplacementPolicy, RelativePolicy, approach_offset  # noqa: E402
 
 VIEW = {"x_near": 0.0, "x_far": 370.0, "y_left": 185.0, "y_right": -185.0}  # sim/task.rs TASK_VIEW
@@ -118,6 +121,33 @@ def check_reverse_choices(tx, ty, px, c, prev) -> int:
     return 0
 
 
+class Constant(torch.nn.Module):
+    offsets = [0, 3, 6, 9]
+
+    def __init__(self, value: float):
+        super().__init__()
+        self.value = value
+
+    def forward(self, f, c, prev):
+        return torch.full((len(f), 11), self.value)
+
+
+def check_gate(tx, ty, px, c, prev) -> int:
+    """`GatedPolicy` against the placement (module docstring)."""
+    off, margin_mm = 0.03, 5.0
+    f = torch.stack(pixel(tx, ty), dim=1) + torch.tensor([0.0, off])
+    gate = GatedPolicy(Constant(0.0), Constant(1.0), VIEW, off, margin_mm / 370.0)
+    with torch.no_grad():
+        got = gate(f, c, prev)[:, 0] == 1.0
+    want = (px - tx) > margin_mm
+    clear = ((px - tx) - margin_mm).abs() > 1e-3
+    if not torch.equal(got[clear], want[clear]) or not want.any() or want.all():
+        print(f"FAIL GatedPolicy: the behind member answers for {int(got.sum())} frames, "
+              f"the placement puts {int(want.sum())} targets more than {margin_mm} mm behind the tip")
+        return 1
+    return 0
+
+
 def check_displacement(tx, ty, px, py, prev) -> int:
     """`DisplacementPolicy` against the moved table (module docstring)."""
     torch.manual_seed(3)
@@ -167,7 +197,8 @@ def main() -> int:
     if not torch.allclose(f3, torch.stack(pixel(tx, my), dim=1) + torch.tensor([off, 0.0]), atol=1e-5):
         print("FAIL mirror_scene about f's own line: the offset does not stay with the mirrored apple")
         return 1
-    if check_reverse_x(tx, ty, px, c, cls, prev) or check_reverse_choices(tx, ty, px, c, prev):
+    if (check_reverse_x(tx, ty, px, c, cls, prev) or check_reverse_choices(tx, ty, px, c, prev)
+            or check_gate(tx, ty, px, c, prev)):
         return 1
     policy = RelativePolicy(torch.zeros(4), torch.ones(4), VIEW)
     tip = c[:, [1, 0]] * policy.tip_scale - policy.tip_origin
@@ -178,7 +209,7 @@ def main() -> int:
     if check_displacement(tx, ty, px, py, prev):
         return 1
     print("ok: mirror_scene is the mirrored table, reverse_x the target reflected about the tip (its frame choices, "
-          "appended or in place); approach_offset reads the planted offset; RelativePolicy's tip point is the camera's; "
+          "appended or in place); approach_offset reads the planted offset; GatedPolicy's gate is the placement's; RelativePolicy's tip point is the camera's; "
           "DisplacementPolicy moves with the table while open")
     return 0
 
