@@ -144,9 +144,10 @@ def approach_offset(fs, c, episode, view: dict) -> float:
     return float((fs[torch.as_tensor(firsts), 1] - tip_v).median())
 
 
-def reverse_args(a, view: dict) -> tuple[float, float, bool, bool] | None:
-    """`augment.reverse_x`'s offset, least displacement (unit image), frame choice and mode."""
-    if not a.policy_reverse_x:
+def reverse_args(a, view: dict, on: bool | None = None) -> tuple[float, float, bool, bool] | None:
+    """`augment.reverse_x`'s offset, least displacement (unit image), frame choice and mode;
+    None when the reversal is off (`on`, default --policy-reverse-x)."""
+    if not (a.policy_reverse_x if on is None else on):
         return None
     return a.reverse_offset_v, a.reverse_min_mm / abs(view["x_near"] - view["x_far"]), a.reverse_moving, a.reverse_append
 
@@ -339,8 +340,7 @@ def gate_reverse(a, ahead, fs, c, cls, prev, meta, tag):
     fit_policy(behind, fs, c, cls, prev, a.policy_steps, a.lr_policy, f"{tag} behind the tip",
                view=view, shift_mm=a.policy_shift, seed=a.seed,
                mirror=a.mirror_f_centre if a.policy_mirror else None,
-               reverse=(a.reverse_offset_v, a.reverse_min_mm / abs(view["x_near"] - view["x_far"]),
-                        a.reverse_moving, a.reverse_append),
+               reverse=reverse_args(a, view, on=True),
                cosine=a.policy_cosine, decay=a.policy_decay)
     margin = a.policy_gate_reverse / abs(view["x_near"] - view["x_far"])
     return GatedPolicy(ahead, behind, view, a.reverse_offset_v, margin).eval()
