@@ -322,13 +322,23 @@ def fit_policies(a, policy, fs, c, cls, prev, meta, tag):
         members.append(new_policy(a, policy.c_mean, policy.c_std, meta))
     for k, member in enumerate(members):
         name = tag if a.policy_ensemble == 1 else f"{tag} member {k + 1}/{a.policy_ensemble}"
-        fit_policy(member, fs, c, cls, prev, a.policy_steps, a.lr_policy, name,
-                   view=meta["view_mm"], shift_mm=a.policy_shift, seed=a.seed + k,
-                   mirror=a.mirror_f_centre if a.policy_mirror else None,
-                   reverse=reverse_args(a, meta["view_mm"]), cosine=a.policy_cosine, decay=a.policy_decay)
+        fit_stage(a, member, (fs, c, cls, prev), meta, name, a.seed + k, reverse_args(a, meta["view_mm"]))
     if a.policy_gate_reverse is not None:
         return gate_reverse(a, policy, fs, c, cls, prev, meta, tag)
     return policy if len(members) == 1 else PolicyEnsemble(members).eval()
+
+
+def fit_stage(a, member, frames, meta, name, seed, reverse) -> None:
+    """One policy of the --policy-steps stage on `frames` (f, c, cls, prev), with the options'
+    augmentations and the x reversal `reverse` (`reverse_args`)."""
+    fit_policy(member, *frames, a.policy_steps, a.lr_policy, name, view=meta["view_mm"], shift_mm=a.policy_shift,
+               seed=seed, mirror=a.mirror_f_centre if a.policy_mirror else None, reverse=reverse,
+               cosine=a.policy_cosine, decay=a.policy_decay)
+
+
+def reverses(a) -> bool:
+    """Whether any policy of the stage is fitted with the x reversal."""
+    return a.policy_reverse_x or a.policy_gate_reverse is not None
 
 
 def gate_reverse(a, ahead, fs, c, cls, prev, meta, tag):
@@ -337,11 +347,7 @@ def gate_reverse(a, ahead, fs, c, cls, prev, meta, tag):
     torch.manual_seed(a.seed)
     behind = new_policy(a, ahead.c_mean, ahead.c_std, meta)
     view = meta["view_mm"]
-    fit_policy(behind, fs, c, cls, prev, a.policy_steps, a.lr_policy, f"{tag} behind the tip",
-               view=view, shift_mm=a.policy_shift, seed=a.seed,
-               mirror=a.mirror_f_centre if a.policy_mirror else None,
-               reverse=reverse_args(a, view, on=True),
-               cosine=a.policy_cosine, decay=a.policy_decay)
+    fit_stage(a, behind, (fs, c, cls, prev), meta, f"{tag} behind the tip", a.seed, reverse_args(a, view, on=True))
     margin = a.policy_gate_reverse / abs(view["x_near"] - view["x_far"])
     return GatedPolicy(ahead, behind, view, a.reverse_offset_v, margin).eval()
 
@@ -644,7 +650,7 @@ def main(argv=None) -> int:
                                               or not 0.0 <= a.policy_gate_reverse <= 100.0):
         sys.exit(f"--policy-gate-reverse {a.policy_gate_reverse}: 0 to 100 mm, with --policy-steps, and neither "
                  "--policy-reverse-x (the plain stage stays plain) nor --policy-ensemble")
-    if (a.policy_reverse_x or a.policy_gate_reverse is not None) and (meta.get("task") not in ("reach", "pick-place") or a.policy_also is not None):
+    if reverses(a) and (meta.get("task") not in ("reach", "pick-place") or a.policy_also is not None):
         sys.exit(f"--policy-reverse-x: {a.data} is {meta.get('task')!r} demonstrations{' with --policy-also' if a.policy_also else ''}; "
                  "only reach's and pick-and-place's moves along x are the same either side of the tip (push "
                  "approaches from one side)")
@@ -769,7 +775,7 @@ def main(argv=None) -> int:
         offset = mirror_offset(fs, c, episode, meta["view_mm"], a.mirror_about, a.data)
         a.mirror_f_centre += offset if a.mirror_about == "f" else 0.0
     a.reverse_offset_v = 0.0
-    if a.policy_steps > 0 and (a.policy_reverse_x or a.policy_gate_reverse is not None):
+    if a.policy_steps > 0 and reverses(a):
         if a.reverse_about == "lowering":
             a.reverse_offset_v = f_offset(fs, c, episode, meta["view_mm"], 1, cls)
         else:
@@ -827,7 +833,7 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                 **({"policy_gate_reverse_mm": a.policy_gate_reverse} if a.policy_gate_reverse is not None else {}),
                 **({"policy_reverse_x": True, "reverse_offset_v": a.reverse_offset_v, "reverse_about": a.reverse_about,
                     "reverse_min_mm": a.reverse_min_mm, "reverse_moving": a.reverse_moving,
-                    "reverse_append": a.reverse_append} if a.policy_reverse_x or a.policy_gate_reverse is not None else {}),
+                    "reverse_append": a.reverse_append} if reverses(a) else {}),
                 **({f"val_{k}": v for k, v in val.items()} if val else {}), "torch": torch.__version__})
     print(f"wrote {a.out} in {time.time() - t0:.0f}s")
 
