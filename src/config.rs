@@ -509,7 +509,12 @@ impl Profile {
 
     /// The safety limits.
     pub fn limits(&self) -> Limits {
-        Limits { min: self.safety.workspace_min, max: self.safety.workspace_max, step_mm: self.safety.step_mm }
+        Limits {
+            min: self.safety.workspace_min,
+            max: self.safety.workspace_max,
+            step_mm: self.safety.step_mm,
+            reach_mm: self.envelope().radius_mm,
+        }
     }
 
     fn invalid(&self, key: &'static str, why: impl Into<String>) -> ConfigError {

@@ -1,6 +1,6 @@
 //! Safety limits between the policy and the arm: every motion is one bounded step, planned
-//! against the last known pose and clamped into the configured workspace box. An arm found
-//! outside the box gets no motion at all (a person has to look at it).
+//! against the last known pose and clamped into the configured workspace box and the arm's
+//! reach. An arm found outside the box gets no motion at all (a person has to look at it).
 
 use crate::robot::RobotError;
 
@@ -68,6 +68,11 @@ pub struct Limits {
     pub max: [f32; 3],
     /// Millimetres moved per action unit on each axis (action −1/0/+1 → −step/0/+step).
     pub step_mm: [f32; 3],
+    /// Largest horizontal distance from the base axis a commanded point may have, mm: the
+    /// arm's reach ([`Envelope::radius_mm`]). A profile's box lies inside it (checked when the
+    /// profile loads); a box whose corners lie beyond it, as the simulated tasks' table does,
+    /// is the box less what the arm cannot reach.
+    pub reach_mm: f32,
 }
 
 impl Limits {
@@ -91,6 +96,17 @@ impl Limits {
             delta[k] = target.clamp(self.min[k], self.max[k]) - pose[k];
             if actions[k] == 0 {
                 delta[k] = 0.0;
+            }
+        }
+        // A step that would carry the tip past the arm's reach is dropped as one at a wall is:
+        // first on the axis moving outward the more, then on the other (the arm itself would
+        // raise an alarm and stop for such a point).
+        let beyond = |d: &[f32; 3]| (pose[0] + d[0]).hypot(pose[1] + d[1]) > self.reach_mm;
+        if beyond(&delta) {
+            let first = if pose[0] * delta[0] >= pose[1] * delta[1] { 0 } else { 1 };
+            delta[first] = 0.0;
+            if beyond(&delta) {
+                delta[1 - first] = 0.0;
             }
         }
         Ok(delta)

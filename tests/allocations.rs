@@ -73,7 +73,7 @@ fn hand_written_frame_stages_allocate_nothing() {
     let mut out = vec![0u8; 64 * 48 * 3];
     assert_eq!(allocations_of(|| yuyv_to_rgb(&yuyv, 64, 48, &mut out).unwrap()), 0, "yuyv");
 
-    let limits = mial::safety::Limits { min: [0.0; 3], max: [100.0; 3], step_mm: [5.0; 3] };
+    let limits = mial::safety::Limits { min: [0.0; 3], max: [100.0; 3], step_mm: [5.0; 3], reach_mm: 320.0 };
     assert_eq!(
         allocations_of(|| {
             std::hint::black_box(limits.plan([50.0; 3], [1, -1, 0]).unwrap());
@@ -122,7 +122,12 @@ fn the_control_thread_allocates_nothing_per_tick_over_the_serial_link() {
     let brain = mial::pipeline::brain::ScriptedBrain::new(clock.clone(), move |_, _: &[f32]| {
         (Duration::from_millis(20), [rng.i32(-1..=1), rng.i32(-1..=1), 0], Gripper::from_action(rng.i32(0..=1)))
     });
-    let limits = mial::safety::Limits { min: [150.0, -75.0, 5.0], max: [290.0, 75.0, 120.0], step_mm: [10.0; 3] };
+    let limits = mial::safety::Limits {
+        min: [150.0, -75.0, 5.0],
+        max: [290.0, 75.0, 120.0],
+        step_mm: [10.0; 3],
+        reach_mm: 320.0,
+    };
     let cfg = mial::pipeline::LoopConfig::builder(Duration::from_millis(200), limits)
         .max_consecutive_errors(3)
         .ticks(Some(60))

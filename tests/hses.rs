@@ -118,7 +118,7 @@ proptest! {
 }
 
 fn limits() -> Limits {
-    Limits { min: [150.0, -75.0, 5.0], max: [290.0, 75.0, 120.0], step_mm: [10.0, 10.0, 10.0] }
+    Limits { min: [150.0, -75.0, 5.0], max: [290.0, 75.0, 120.0], step_mm: [10.0, 10.0, 10.0], reach_mm: 320.0 }
 }
 
 fn motomini(timeout_ms: u64) -> (MotoMini, YrcPeer) {

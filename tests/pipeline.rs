@@ -20,7 +20,8 @@ use mial::sim::{layout, SharedWorld, World};
 const MS: Duration = Duration::from_millis(1);
 
 fn config(ticks: u64, on_stop: Option<Gripper>) -> LoopConfig {
-    let limits = Limits { min: [150.0, -75.0, 5.0], max: [290.0, 75.0, 120.0], step_mm: [10.0, 10.0, 10.0] };
+    let limits =
+        Limits { min: [150.0, -75.0, 5.0], max: [290.0, 75.0, 120.0], step_mm: [10.0, 10.0, 10.0], reach_mm: 320.0 };
     LoopConfig::builder(200 * MS, limits)
         .max_consecutive_errors(3)
         .on_stop(on_stop)

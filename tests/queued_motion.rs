@@ -18,7 +18,7 @@ use proptest::prelude::*;
 const PERIOD: Duration = Duration::from_millis(200);
 
 fn limits() -> Limits {
-    Limits { min: [150.0, -75.0, 5.0], max: [280.0, 75.0, 120.0], step_mm: [10.0, 10.0, 10.0] }
+    Limits { min: [150.0, -75.0, 5.0], max: [280.0, 75.0, 120.0], step_mm: [10.0, 10.0, 10.0], reach_mm: 320.0 }
 }
 
 struct Rig {

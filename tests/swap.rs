@@ -43,7 +43,7 @@ fn a_swap_under_the_running_loop_misses_no_deadline() {
         let p = prepare(&model("parity-one-hot"), &contract(), kernel(), Instant::now()).unwrap();
         tx.send(p).unwrap();
     });
-    let limits = Limits { min: [150.0, -75.0, 5.0], max: [290.0, 75.0, 120.0], step_mm: [10.0; 3] };
+    let limits = Limits { min: [150.0, -75.0, 5.0], max: [290.0, 75.0, 120.0], step_mm: [10.0; 3], reach_mm: 320.0 };
     let cfg = LoopConfig::builder(200 * MS, limits).max_consecutive_errors(3).ticks(Some(80)).warmup_ticks(2).build();
     let camera = SimCamera::new(world, view, 48, 32);
     let (stats, result) = pipeline::run(

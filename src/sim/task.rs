@@ -17,6 +17,11 @@ use crate::safety::Limits;
 /// The patch of table the task camera sees (the far edge at the top of the image).
 pub const TASK_VIEW: View = View { x_near: 0.0, x_far: 370.0, y_left: 185.0, y_right: -185.0, object_mm: 30.0 };
 
+/// How far from the base axis the tasks command the tip, mm: 1 mm inside the simulated
+/// Magician's reach ([`super::Reach`], the datasheet's 320 mm, the smaller of the two arms),
+/// so that a float round trip through the protocol never lands a commanded point beyond it.
+pub const TASK_REACH_MM: f32 = 319.0;
+
 /// Where every episode starts: above the middle of the table.
 pub const HOME: [f32; 3] = [220.0, 0.0, 60.0];
 
@@ -84,9 +89,11 @@ impl Task {
         }
     }
 
-    /// The workspace box of the task (inside the arm's reach at every corner that matters).
+    /// The workspace of the task: a box over the table (push sweeps to y = −180 mm, the far
+    /// row lies at x 290 mm) less what lies beyond [`TASK_REACH_MM`], since two of the box's
+    /// corners lie beyond the arm's reach.
     pub fn limits(self, step_mm: [f32; 3]) -> Limits {
-        Limits { min: [120.0, -195.0, 5.0], max: [300.0, 165.0, 120.0], step_mm }
+        Limits { min: [120.0, -195.0, 5.0], max: [300.0, 165.0, 120.0], step_mm, reach_mm: TASK_REACH_MM }
     }
 
     /// A random layout for episode `seed`: two or three targets, one or two distractors,
