@@ -195,3 +195,50 @@ def occlude_at(x, centres, discs: int, radius_px: tuple[float, float], jitter_px
             mask |= (xs - u) ** 2 + (ys - v) ** 2 <= float(rad[i, k]) ** 2
         out[i][:, mask] = colour[:, None]
     return out
+
+
+def lower_tip(fs, c, cls, prev, gen, step_cm: float, stop_cm: float | None, climb: bool, floor_cm: float):
+    """Half the frames that may be seen at another height seen with the tip lower, on one of
+    the heights the arm's steps reach below the frame's own (`step_cm` apart, down to
+    `floor_cm`, the workspace's floor), f as it was (`--policy-lower-stop`,
+    `--policy-lower-climb`; beyond the paper). The demonstrations never go below the height
+    where the task ends: reach's expert lowers 10 mm a tick from its travel height once within
+    15 mm of its apple, and the episode ends at 2 cm three ticks later, so its frames hold
+    three heights and a policy that lowers once too often, or too early, is on a height it
+    never saw and keeps lowering to the floor (table2.md, "Below the demonstrations' lowest
+    frame"). The label is the expert's own rule at the new height (sim::task::Task::expert),
+    read from the frame's demonstrated action alone, no position used:
+    - `stop_cm` (lowering frames, demonstrated dz = -1: the tip is above its target): dz toward
+      `stop_cm`, the height the expert lowers to, dx and dy as demonstrated, or 0 where dz is
+      +1 (the expert climbs straight up from below its travel height);
+    - `climb` (travelling frames, demonstrated dz = 0 at the episode's highest height: the tip
+      is not above its target): dx = dy = 0 and dz = +1, since the expert climbs back to its
+      travel height before it moves across the table.
+    Frames with the gripper closed stay as they were."""
+    z = c[:, 2]
+    top = float(z.max())
+    dz = cls[:, 2] - 1
+    lowering = (dz == -1) & (stop_cm is not None)
+    travelling = (dz == 0) & ((z - top).abs() < step_cm / 2) & climb
+    # Heights below the frame's own, on the arm's step grid, down to the floor.
+    room = torch.ceil((z - floor_cm) / step_cm - 1e-4)
+    m = (lowering | travelling) & (c[:, 3] < 0.5) & (room >= 1) & (torch.rand(len(fs), generator=gen) < 0.5)
+    k = (torch.rand(len(fs), generator=gen) * room).floor() + 1  # 1 .. room steps down, the last clamped
+    z2 = torch.clamp(z - k * step_cm, min=floor_cm)
+    c2, cls2 = c.clone(), cls.clone()
+    c2[m, 2] = z2[m]
+    if stop_cm is not None:
+        d = stop_cm - z2
+        toward = torch.where(d > step_cm / 2, 2, torch.where(d < -step_cm / 2, 0, 1))
+        low = m & lowering
+        cls2[low, 2] = toward[low]
+        # Below the stop height the expert climbs straight up, wherever the target lies.
+        rise = low & (toward == 2)
+        cls2[rise, 0], cls2[rise, 1] = 1, 1
+    up = m & travelling
+    cls2[up, 0], cls2[up, 1], cls2[up, 2] = 1, 1, 2
+    prev2 = prev.clone()
+    prev2[m, :9] = 0.0
+    for h in range(3):  # the dx, dy, dz heads' one-hot slots (model.HEAD_SIZES)
+        prev2[m, 3 * h + cls2[m, h]] = 1.0
+    return fs, c2, cls2, prev2

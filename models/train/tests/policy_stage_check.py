@@ -20,6 +20,11 @@
 - `RelativePolicy`: the point below the tip, in unit image coordinates, is where the camera
   (sim/camera.rs: u from y_left to y_right, v from x_far to x_near) draws an object at the
   tip's x, y; with f on that point the policy's first layer sees 0 for f.
+- `lower_tip`: a frame seen lower carries the expert's action at that height (sim/task.rs's
+  reach rule written out here: lower toward 20 mm once within 15 mm on both axes, climb straight
+  up from below the travel height otherwise or below 15 mm), on a height the arm's 10 mm steps
+  reach from the frame's own, down to the 5 mm floor; every other frame, the gripper closed or
+  not chosen, as it was; each option alone leaves the other kind of frame alone.
 - `DisplacementPolicy`: with the gripper open its actions are those of the same placement with
   the table moved (tip and f together through the camera), and with it closed they are not
   (the carry needs the tip's place).
@@ -34,9 +39,9 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from mial_train.augment import mirror_scene, reverse_x  # noqa: E402
+from mial_train.augment import lower_tip, mirror_scene, reverse_x  # noqa: E402
 from mial_train.model import GatedPolicy  # noqa: E402
-from mial_train.train_imitation import DisplacementPolicy, RelativePolicy, approach_offset  # noqa: E402
+from mial_train.policy_stage import DisplacementPolicy, RelativePolicy, approach_offset  # noqa: E402
 
 VIEW = {"x_near": 0.0, "x_far": 370.0, "y_left": 185.0, "y_right": -185.0}  # sim/task.rs TASK_VIEW
 STEP_MM = 10.0
@@ -50,6 +55,68 @@ def pixel(x_mm, y_mm):
 def expert_dy(target_y, tip_y):
     d = target_y - tip_y
     return torch.where(d > STEP_MM / 2, 1, torch.where(d < -STEP_MM / 2, -1, 0))
+
+
+def toward(goal, cur):
+    d = goal - cur
+    return torch.where(d > STEP_MM / 2, 1, torch.where(d < -STEP_MM / 2, -1, 0))
+
+
+def expert_reach(tx, ty, px, py, pz):
+    """sim/task.rs Task::expert for reach (travel height 60 mm, lowering to 20 within 15 mm)."""
+    above = ((tx - px).abs() <= 15.0) & ((ty - py).abs() <= 15.0)
+    sz = torch.where(above, toward(20.0, pz), toward(60.0, pz))
+    climb = (sz > 0) & (pz < 60.0 - STEP_MM / 2)
+    zero = torch.zeros_like(sz)
+    return torch.stack([torch.where(climb, zero, toward(tx, px)), torch.where(climb, zero, toward(ty, py)), sz], dim=1)
+
+
+def check_lower_tip(g) -> int:
+    """`lower_tip` against the expert's rule at the new height (module docstring)."""
+    n = 600
+    tx, ty = torch.rand(n, generator=g) * 150 + 140, torch.rand(n, generator=g) * 260 - 130
+    # A third of the tips within the 15 mm band, the rest anywhere; heights a demonstration holds.
+    near = torch.rand(n, generator=g) < 0.4
+    px = torch.where(near, tx + (torch.rand(n, generator=g) - 0.5) * 30, torch.rand(n, generator=g) * 180 + 120)
+    py = torch.where(near, ty + (torch.rand(n, generator=g) - 0.5) * 30, torch.rand(n, generator=g) * 360 - 195)
+    pz = torch.tensor([60.0, 50.0, 40.0])[torch.randint(0, 3, (n,), generator=g)]
+    act = expert_reach(tx, ty, px, py, pz)
+    keep = (pz == 60.0) | (act[:, 2] == -1)  # below travel height a demonstration only lowers
+    tx, ty, px, py, pz, act = tx[keep], ty[keep], px[keep], py[keep], pz[keep], act[keep]
+    m = len(tx)
+    grip = (torch.rand(m, generator=g) < 0.1).float()
+    c = torch.stack([px / 10, py / 10, pz / 10, grip], dim=1)
+    cls = torch.cat([act + 1, torch.zeros(m, 1, dtype=torch.long)], dim=1)
+    prev = torch.zeros(m, 11)
+    for h in range(3):
+        prev[torch.arange(m), 3 * h + cls[:, h]] = 1.0
+    f = torch.stack(pixel(tx, ty), dim=1)
+    lowering, travelling = act[:, 2] == -1, act[:, 2] == 0
+    for stop, climb in ((2.0, True), (2.0, False), (None, True)):
+        f2, c2, cls2, prev2 = lower_tip(f, c, cls, prev, torch.Generator().manual_seed(3), 1.0, stop, climb, 0.5)
+        moved = c2[:, 2] != c[:, 2]
+        eligible = (grip < 0.5) & ((lowering & (stop is not None)) | (travelling & climb))
+        z2 = c2[:, 2] * 10
+        steps = (pz - z2) / STEP_MM
+        on_grid = (steps.round() - steps).abs().lt(1e-4) | z2.eq(5.0)
+        want = expert_reach(tx, ty, px, py, z2) + 1
+        tag = f"FAIL lower_tip (stop {stop}, climb {climb})"
+        if not (moved <= eligible).all() or not 0.35 < moved[eligible].float().mean() < 0.65:
+            print(f"{tag}: moved {moved.float().mean():.2f}, or a frame it must keep")
+            return 1
+        if not ((z2[moved] < pz[moved]) & (z2[moved] >= 5.0) & on_grid[moved]).all() or not torch.equal(f2, f):
+            print(f"{tag}: a height off the arm's steps, under the floor, or f changed")
+            return 1
+        if set(z2[moved & (pz == 60.0)].tolist()) != {50.0, 40.0, 30.0, 20.0, 10.0, 5.0}:
+            print(f"{tag}: the heights below the travel height are not all seen")
+            return 1
+        if not torch.equal(cls2[moved, :3], want[moved]) or not torch.equal(cls2[~moved], cls[~moved]):
+            print(f"{tag}: a label is not the expert's at the new height, or a kept frame changed")
+            return 1
+        if not all(torch.equal(prev2[:, 3 * h:3 * h + 3].argmax(1), cls2[:, h]) for h in range(3)):
+            print(f"{tag}: the teacher-forced slots do not follow the labels")
+            return 1
+    return 0
 
 
 def check_reverse_x(tx, ty, px, c, cls, prev) -> int:
@@ -198,7 +265,7 @@ def main() -> int:
         print("FAIL mirror_scene about f's own line: the offset does not stay with the mirrored apple")
         return 1
     if (check_reverse_x(tx, ty, px, c, cls, prev) or check_reverse_choices(tx, ty, px, c, prev)
-            or check_gate(tx, ty, px, c, prev)):
+            or check_gate(tx, ty, px, c, prev) or check_lower_tip(g)):
         return 1
     policy = RelativePolicy(torch.zeros(4), torch.ones(4), VIEW)
     tip = c[:, [1, 0]] * policy.tip_scale - policy.tip_origin
@@ -210,7 +277,7 @@ def main() -> int:
         return 1
     print("ok: mirror_scene is the mirrored table, reverse_x the target reflected about the tip (its frame choices, "
           "appended or in place); approach_offset reads the planted offset; GatedPolicy's gate is the placement's; RelativePolicy's tip point is the camera's; "
-          "DisplacementPolicy moves with the table while open")
+          "DisplacementPolicy moves with the table while open; lower_tip labels as the expert at the new height")
     return 0
 
 
