@@ -73,21 +73,9 @@ pub fn command(
     Ok(())
 }
 
-/// Renders `n` test scenes of `seed` and scores the bundle in `dir` on them.
-pub fn localization(
-    dir: &Path,
-    n: usize,
-    seed: u64,
-    apples: Option<usize>,
-    precision: Precision,
-    progress: &Progress,
-) -> Result<LocalizationReport, CliError> {
-    if !(1..=MAX_SCENES).contains(&n) {
-        return Err(CliError::Usage { flag: "--n", why: format!("is {n}; allowed 1 to {MAX_SCENES}") });
-    }
-    if apples.is_some_and(|k| !(1..=3).contains(&k)) {
-        return Err(CliError::Usage { flag: "--apples", why: "must be 1, 2 or 3".into() });
-    }
+/// The scene renderer for a bundle's input: square scenes at its size, the sprite size its
+/// provenance names (the default scenes' 3/16 of the side otherwise).
+fn scene_renderer(dir: &Path, precision: Precision) -> Result<(Renderer, u32), CliError> {
     let bundle = Bundle::open_with(dir, precision)?;
     let input = bundle.manifest.input.clone();
     if input.width != input.height {
@@ -108,9 +96,19 @@ pub fn localization(
             crate::bundle::BundleError::Invalid { bundle: dir.to_path_buf(), field: "source.sprite", why }.into()
         );
     }
-    let renderer = Renderer::new(spec);
-    drop(bundle);
-    let kernel = Kernel::detect()?;
+    Ok((Renderer::new(spec), size))
+}
+
+/// Each test scene's f error (x, y, pixels) and model time, in scene order: `n` scenes of
+/// `seed` (with `apples` apples each, if given), over as many threads as there are cores.
+fn locate_scenes(
+    dir: &Path,
+    precision: Precision,
+    kernel: Kernel,
+    (renderer, size): (&Renderer, u32),
+    (n, seed, apples): (usize, u64, Option<usize>),
+    progress: &Progress,
+) -> Result<Vec<SceneError>, CliError> {
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(n);
     // Each thread owns an engine and a contiguous slice of the scene indices; results are
     // per-scene, so the report does not depend on the thread count.
@@ -118,7 +116,7 @@ pub fn localization(
     let results: Vec<Result<Vec<SceneError>, CliError>> = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..threads)
             .map(|t| {
-                let (renderer, done) = (&renderer, &done);
+                let done = &done;
                 scope.spawn(move || -> Result<Vec<SceneError>, CliError> {
                     let mut engine = Engine::new(Bundle::open_with(dir, precision)?, kernel, Sampling::Greedy);
                     let (lo, hi) = (n * t / threads, n * (t + 1) / threads);
@@ -143,16 +141,39 @@ pub fn localization(
         }
         handles.into_iter().map(|h| h.join().expect("eval thread panicked")).collect()
     });
+    let mut all = Vec::with_capacity(n);
+    for r in results {
+        all.extend(r?);
+    }
+    Ok(all)
+}
+
+/// Renders `n` test scenes of `seed` and scores the bundle in `dir` on them.
+pub fn localization(
+    dir: &Path,
+    n: usize,
+    seed: u64,
+    apples: Option<usize>,
+    precision: Precision,
+    progress: &Progress,
+) -> Result<LocalizationReport, CliError> {
+    if !(1..=MAX_SCENES).contains(&n) {
+        return Err(CliError::Usage { flag: "--n", why: format!("is {n}; allowed 1 to {MAX_SCENES}") });
+    }
+    if apples.is_some_and(|k| !(1..=3).contains(&k)) {
+        return Err(CliError::Usage { flag: "--apples", why: "must be 1, 2 or 3".into() });
+    }
+    let (renderer, size) = scene_renderer(dir, precision)?;
+    let kernel = Kernel::detect()?;
+    let errors = locate_scenes(dir, precision, kernel, (&renderer, size), (n, seed, apples), progress)?;
     let (mut hits, mut err_sum) = (0usize, 0.0f64);
     let mut times = Vec::with_capacity(n);
-    for r in results {
-        for (dx, dy, t) in r? {
-            if dx.abs() < HIT_PX && dy.abs() < HIT_PX {
-                hits += 1;
-            }
-            err_sum += f64::from((dx * dx + dy * dy).sqrt());
-            times.push(t);
+    for (dx, dy, t) in errors {
+        if dx.abs() < HIT_PX && dy.abs() < HIT_PX {
+            hits += 1;
         }
+        err_sum += f64::from((dx * dx + dy * dy).sqrt());
+        times.push(t);
     }
     progress.set_position(n as u64);
     progress.finish();

@@ -75,7 +75,33 @@ pub fn run(dir: &Path, json: bool, out: &mut impl Write) -> Result<(), CliError>
         "input     x: f32 [1, 3, {}, {}], {:?}, resize {:?}, mean {:?}, std {:?}",
         m.input.height, m.input.width, m.input.channel_order, m.input.resize, m.input.mean, m.input.std
     )?;
-    match &m.localization {
+    print_localization(out, &m.localization, kernel)?;
+    for h in &m.heads {
+        writeln!(out, "action    {} ∈ {:?}", h.name, h.values)?;
+    }
+    if !m.state_layout.is_empty() {
+        writeln!(out, "state     c = {:?}", m.state_layout)?;
+    }
+    for g in &graphs {
+        let (i, o) = facts(g);
+        writeln!(out, "graph     {} ({} nodes after optimisation)", g.file(), g.model().nodes().len())?;
+        writeln!(out, "            in  {}", i.join(", "))?;
+        writeln!(out, "            out {}", o.join(", "))?;
+    }
+    writeln!(out, "checksums {} files, all sha256 match", m.files.len())?;
+    print_parity(out, "parity   ", &parity)?;
+    if let (Some(q), Some(p)) = (&m.int8, &int8) {
+        let prov: Vec<String> = q.provenance.iter().map(|(k, v)| format!("{k} = {v}")).collect();
+        writeln!(out, "int8      {} (golden {}): {}", q.vision, q.golden, prov.join(", "))?;
+        print_parity(out, "          ", p)?;
+    }
+    verdict(dir, &parity, int8.as_ref())
+}
+
+/// The localization lines of `mial inspect`: the layer, its prior, the refinement and the
+/// tracking the manifest asks for.
+fn print_localization(out: &mut impl Write, loc: &LocalizationSpec, kernel: Kernel) -> Result<(), CliError> {
+    match loc {
         LocalizationSpec::SpatialSoftmax(s) => {
             writeln!(
                 out,
@@ -104,26 +130,7 @@ pub fn run(dir: &Path, json: bool, out: &mut impl Write) -> Result<(), CliError>
         }
         LocalizationSpec::Regression { method } => writeln!(out, "localize  regression inside vision.onnx ({method})")?,
     }
-    for h in &m.heads {
-        writeln!(out, "action    {} ∈ {:?}", h.name, h.values)?;
-    }
-    if !m.state_layout.is_empty() {
-        writeln!(out, "state     c = {:?}", m.state_layout)?;
-    }
-    for g in &graphs {
-        let (i, o) = facts(g);
-        writeln!(out, "graph     {} ({} nodes after optimisation)", g.file(), g.model().nodes().len())?;
-        writeln!(out, "            in  {}", i.join(", "))?;
-        writeln!(out, "            out {}", o.join(", "))?;
-    }
-    writeln!(out, "checksums {} files, all sha256 match", m.files.len())?;
-    print_parity(out, "parity   ", &parity)?;
-    if let (Some(q), Some(p)) = (&m.int8, &int8) {
-        let prov: Vec<String> = q.provenance.iter().map(|(k, v)| format!("{k} = {v}")).collect();
-        writeln!(out, "int8      {} (golden {}): {}", q.vision, q.golden, prov.join(", "))?;
-        print_parity(out, "          ", p)?;
-    }
-    verdict(dir, &parity, int8.as_ref())
+    Ok(())
 }
 
 fn print_parity(out: &mut impl Write, lead: &str, p: &golden::Parity) -> Result<(), CliError> {

@@ -213,20 +213,10 @@ pub fn run(
         report.tried += 1;
         let log = Arc::new(Mutex::new(Vec::new()));
         let end = Arc::new(AtomicBool::new(false));
-        let (clock, brain): (Arc<dyn Clock>, MakeBrain) = if opts.teleop {
+        if opts.teleop {
             spec.max_ticks *= 4; // a person is slower than the script
-            let mut teleop = TeleopBrain::new(end.clone(), quit.clone());
-            teleop.view = view.clone();
-            (Arc::new(RealClock::new()), Box::new(move |_, _| Box::new(teleop) as Box<dyn Brain>))
-        } else {
-            let (task, step_mm, descend_within_mm) = (opts.task, profile.safety.step_mm, opts.descend_within_mm);
-            (
-                Arc::new(FastClock::new()),
-                Box::new(move |world, target| {
-                    Box::new(ExpertBrain { task, world, target, step_mm, descend_within_mm }) as Box<dyn Brain>
-                }),
-            )
-        };
+        }
+        let (clock, brain) = demonstrator(opts, &profile, &end, quit, view.as_ref());
         let log_in = log.clone();
         let (noise, rng) = (if opts.teleop { 0.0 } else { opts.noise }, fastrand::Rng::with_seed(spec.seed ^ 0xda27));
         let outcome = episode::run(
@@ -253,31 +243,68 @@ pub fn run(
             // After every episode: an interrupted recording lists exactly its whole episodes.
             write_meta(opts, &profile, grid, &earlier, &report)?;
         }
-        let last = if outcome.success { "done" } else { "failed" };
-        progress.set_position(report.episodes as u64);
-        progress.set_message(format!(
-            "{} tried, {} frames; last: {last} in {} ticks",
-            report.tried, report.frames, outcome.ticks
-        ));
-        if opts.teleop {
-            write!(
-                out,
-                "record {}: {}/{} episodes ({} tried, {} frames; last: {last} in {} ticks)\r\n",
-                opts.task.name(),
-                report.episodes,
-                opts.episodes,
-                report.tried,
-                report.frames,
-                outcome.ticks,
-            )?;
-            out.flush()?;
-        }
+        tell(opts, &report, &outcome, progress, out)?;
     }
     progress.finish();
     drop((tap, counts));
     report.rerun = rerun.map(super::rerun::Session::finish);
     write_meta(opts, &profile, grid, &earlier, &report)?;
     Ok(report)
+}
+
+/// Who acts in an episode and on which clock: the person at the keys in real time
+/// (`--teleop`, ending the episode through `end`, the recording through `quit`), else the
+/// scripted expert on the fast clock.
+fn demonstrator(
+    opts: &RecordOptions,
+    profile: &Profile,
+    end: &Arc<AtomicBool>,
+    quit: &Arc<AtomicBool>,
+    view: Option<&Arc<super::term_view::TermView>>,
+) -> (Arc<dyn Clock>, MakeBrain) {
+    if opts.teleop {
+        let mut teleop = TeleopBrain::new(end.clone(), quit.clone());
+        teleop.view = view.cloned();
+        return (Arc::new(RealClock::new()), Box::new(move |_, _| Box::new(teleop) as Box<dyn Brain>));
+    }
+    let (task, step_mm, descend_within_mm) = (opts.task, profile.safety.step_mm, opts.descend_within_mm);
+    (
+        Arc::new(FastClock::new()),
+        Box::new(move |world, target| {
+            Box::new(ExpertBrain { task, world, target, step_mm, descend_within_mm }) as Box<dyn Brain>
+        }),
+    )
+}
+
+/// The recording's progress after an episode: on the progress line, and under the camera for
+/// a person at the keys.
+fn tell(
+    opts: &RecordOptions,
+    report: &RecordReport,
+    outcome: &EpisodeOutcome,
+    progress: &Progress,
+    out: &mut impl Write,
+) -> Result<(), CliError> {
+    let last = if outcome.success { "done" } else { "failed" };
+    progress.set_position(report.episodes as u64);
+    progress.set_message(format!(
+        "{} tried, {} frames; last: {last} in {} ticks",
+        report.tried, report.frames, outcome.ticks
+    ));
+    if opts.teleop {
+        write!(
+            out,
+            "record {}: {}/{} episodes ({} tried, {} frames; last: {last} in {} ticks)\r\n",
+            opts.task.name(),
+            report.episodes,
+            opts.episodes,
+            report.tried,
+            report.frames,
+            outcome.ticks,
+        )?;
+        out.flush()?;
+    }
+    Ok(())
 }
 
 /// The layouts a run may try, in order: `3 × episodes` of them (a scripted expert that fails

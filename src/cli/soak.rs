@@ -24,9 +24,9 @@ use crate::sim::arms::{SimArm, SimPeer};
 use crate::sim::camera::{SimCamera, View};
 use crate::sim::dobot_peer::DobotPeer;
 use crate::sim::faults::{Fault, FaultyBrain, FaultyCamera, FaultyPort, Plan};
-use crate::sim::yrc_peer::ALARM_OUT_OF_RANGE;
+use crate::sim::yrc_peer::{Controller, ALARM_OUT_OF_RANGE};
 use crate::sim::{layout, SharedWorld, World, ALARM_UNREACHABLE};
-use crate::swap::Want;
+use crate::swap::{Contract, Want};
 
 /// Options of `mial soak`.
 #[derive(Debug, Clone)]
@@ -166,6 +166,158 @@ pub fn command(opts: &SoakOptions, out: &mut impl Write) -> Result<(), CliError>
     Ok(())
 }
 
+/// When each fault window's recovery settled: the first command after the window's end.
+#[derive(Debug, Default)]
+struct Recovery {
+    /// First window whose recovery is not settled.
+    next_window: usize,
+    /// Commands sent before this tick, over every segment.
+    commands: u64,
+    /// Largest number of ticks from a window's end to the next command, by fault.
+    ticks: BTreeMap<&'static str, u64>,
+    /// Windows that began before the previous one's recovery.
+    unrecovered: u64,
+}
+
+impl Recovery {
+    /// At tick `t` with `total` commands sent so far.
+    fn observe(&mut self, plan: &Plan, t: u64, total: u64) {
+        // A command this tick settles every window that has ended.
+        if total > self.commands {
+            while let Some(win) = plan.windows.get(self.next_window).filter(|w| w.end <= t) {
+                let r = self.ticks.entry(win.fault.name()).or_default();
+                *r = (*r).max(t - win.end);
+                self.next_window += 1;
+            }
+            self.commands = total;
+        }
+        // A window that began before the previous one's recovery: that one never recovered.
+        while plan.windows.get(self.next_window + 1).is_some_and(|w| w.start <= t) {
+            self.unrecovered += 1;
+            self.next_window += 1;
+        }
+    }
+}
+
+/// What opens a fault on the simulated arm or the bundle directory (the camera, port and
+/// model faults act by themselves through the plan).
+struct Injector {
+    world: SharedWorld,
+    /// The MotoMini's controller; None for the Magician.
+    controller: Option<Arc<Mutex<Controller>>>,
+    /// A corrupt copy of the bundle, offered as a swap.
+    bad_bundle: PathBuf,
+    contract: Contract,
+    kernel: Kernel,
+    /// Swaps refused so far.
+    refused: Arc<Mutex<u64>>,
+}
+
+impl Injector {
+    /// For `peer`'s arm, with a corrupt copy of `opts.bundle` in the temporary directory.
+    fn new(
+        opts: &SoakOptions,
+        world: SharedWorld,
+        peer: &SimPeer,
+        contract: Contract,
+        kernel: Kernel,
+    ) -> Result<Injector, CliError> {
+        let bad_bundle = std::env::temp_dir().join(format!("mial-soak-bad-{}", std::process::id()));
+        corrupt_copy(&opts.bundle, &bad_bundle)?;
+        let controller = match peer {
+            SimPeer::MotoMini(p) => Some(p.controller()),
+            SimPeer::Magician(_) => None,
+        };
+        if let Some(c) = &controller {
+            // The fast clock skips idle time; the simulated motion must keep up with it, as the
+            // simulated Magician's instantaneous moves do.
+            c.lock().expect("controller lock").time_scale = f32::INFINITY;
+        }
+        Ok(Injector { world, controller, bad_bundle, contract, kernel, refused: Arc::new(Mutex::new(0)) })
+    }
+
+    /// The network faults of the open window, if any (they last as long as it does).
+    fn network(&self, plan: &Plan, reply_timeout: Duration) {
+        if let Some(c) = &self.controller {
+            let udp = plan.active().map(|f| f.udp(reply_timeout)).unwrap_or_default();
+            c.lock().expect("controller lock").faults = udp;
+        }
+    }
+
+    /// A window of `f` opens.
+    fn enter(&self, f: Fault) {
+        match (f, &self.controller) {
+            (Fault::ArmAlarm, Some(c)) => c.lock().expect("controller lock").alarm = Some(ALARM_OUT_OF_RANGE),
+            (Fault::ServoDropout, Some(c)) => c.lock().expect("controller lock").servo = false,
+            (Fault::RemoteLeft, Some(c)) => c.lock().expect("controller lock").remote = false,
+            (Fault::ArmAlarm, None) => self.world.lock().expect("world lock").alarms.raise(ALARM_UNREACHABLE),
+            (Fault::BadSwap, _) => {
+                let (dir, c, n, kernel) =
+                    (self.bad_bundle.clone(), self.contract.clone(), self.refused.clone(), self.kernel);
+                std::thread::spawn(move || {
+                    if crate::swap::prepare(&dir, &c, kernel, Instant::now()).is_err() {
+                        *n.lock().expect("counter lock") += 1;
+                    }
+                });
+            }
+            _ => {}
+        }
+    }
+
+    /// After a segment the loop ended on an alarm: the operator clears it (and puts the
+    /// controller back in remote mode). Whether the stop left the gripper open.
+    fn clear_alarm(&self) -> bool {
+        let mut w = self.world.lock().expect("world lock");
+        let open = w.gripper == Gripper::Open;
+        w.alarms.clear();
+        if let Some(c) = &self.controller {
+            let mut c = c.lock().expect("controller lock");
+            (c.alarm, c.remote, c.faults) = (None, true, Default::default());
+        }
+        open
+    }
+}
+
+/// Adds one segment's counters and its end to the report.
+fn absorb(report: &mut SoakReport, stats: &Stats, result: Result<(), PipelineError>, base: u64, inject: &Injector) {
+    report.commands += stats.counters.commands;
+    report.misses += stats.counters.misses;
+    report.queue_full += stats.counters.queue_full;
+    report.cut_late += stats.counters.cut_late;
+    report.link_faults += stats.counters.link_faults;
+    report.recoveries += stats.counters.recoveries;
+    match result {
+        Ok(()) => {}
+        Err(PipelineError::Robot(
+            RobotError::Alarm(_) | RobotError::ControllerAlarm { .. } | RobotError::NotReady { .. },
+        )) => {
+            report.alarm_stops += 1;
+            // The loop stopped the arm with the gripper open.
+            if !inject.clear_alarm() {
+                report.errors.push(format!("tick {base}: alarm stop left the gripper closed"));
+            }
+        }
+        Err(PipelineError::Panicked(what)) => {
+            report.panics += 1;
+            report.errors.push(format!("tick {base}: {what} thread panicked"));
+        }
+        Err(e) => report.errors.push(format!("tick {base}: {e}")),
+    }
+}
+
+/// The loop's configuration for the soak: the profile's, holding through faults.
+fn soak_config(profile: &Profile, rate_hz: Option<f64>) -> LoopConfig {
+    let mut config = LoopConfig::for_profile(profile)
+        // Hold through camera and model faults instead of ending the run: the soak is about
+        // what the loop does while they last.
+        .max_consecutive_errors(u32::MAX)
+        .on_stop(Some(Gripper::Open))
+        .reconnect(true)
+        .build();
+    config.period = Duration::from_secs_f64(1.0 / rate_hz.unwrap_or(profile.control.rate_hz));
+    config
+}
+
 /// Runs the soak.
 pub fn run(opts: &SoakOptions, out: &mut impl Write) -> Result<SoakReport, CliError> {
     let started = Instant::now();
@@ -174,7 +326,6 @@ pub fn run(opts: &SoakOptions, out: &mut impl Write) -> Result<SoakReport, CliEr
     let limits = profile.limits();
     let manifest = crate::bundle::Manifest::load(&opts.bundle)?;
     let (w, h) = (manifest.input.width, manifest.input.height);
-    let contract = crate::swap::Contract::of(&manifest, (w, h), None, Precision::F32);
     let kernel = Kernel::detect()?;
     // Opened once and checked as a deployed model is; every segment runs the same model.
     let (_, model) = crate::swap::admit(&opts.bundle, &Want::start((w, h), None, Precision::F32), kernel)?;
@@ -184,101 +335,44 @@ pub fn run(opts: &SoakOptions, out: &mut impl Write) -> Result<SoakReport, CliEr
     for win in &plan.windows {
         *report.windows.entry(win.fault.name()).or_default() += 1;
     }
-    let bad_bundle = std::env::temp_dir().join(format!("mial-soak-bad-{}", std::process::id()));
-    corrupt_copy(&opts.bundle, &bad_bundle)?;
-
     let view = View::default();
     let world = World::new(profile.sim.home, layout(opts.seed, 2, 2, &view)).shared();
     let reply_timeout = Duration::from_millis(profile.robot.reply_timeout_ms);
     let (mut arm, peer) = soak_arm(opts, &plan, world.clone(), limits, reply_timeout)?;
-    let controller = match &peer {
-        SimPeer::MotoMini(p) => Some(p.controller()),
-        SimPeer::Magician(_) => None,
-    };
-    if let Some(c) = &controller {
-        // The fast clock skips idle time; the simulated motion must keep up with it, as the
-        // simulated Magician's instantaneous moves do.
-        c.lock().expect("controller lock").time_scale = f32::INFINITY;
-    }
-    let mut config = LoopConfig::for_profile(&profile)
-        // Hold through camera and model faults instead of ending the run: the soak is about
-        // what the loop does while they last.
-        .max_consecutive_errors(u32::MAX)
-        .on_stop(Some(Gripper::Open))
-        .reconnect(true)
-        .build();
-    config.period = Duration::from_secs_f64(1.0 / opts.rate_hz.unwrap_or(profile.control.rate_hz));
+    let contract = Contract::of(&manifest, (w, h), None, Precision::F32);
+    let inject = Injector::new(opts, world.clone(), &peer, contract, kernel)?;
+    let config = soak_config(&profile, opts.rate_hz);
     let tick = plan.tick();
-    let refused = Arc::new(Mutex::new(0u64));
-    let mut base = 0u64;
-    let mut recovery: BTreeMap<&'static str, u64> = BTreeMap::new();
-    let mut next_window = 0usize; // first window whose recovery is not settled
-    let mut last_commands_total = 0u64;
+    let (mut base, mut recovery) = (0u64, Recovery::default());
     while base < opts.ticks {
         let brain =
             FaultyBrain { inner: model.clone(), plan: plan.clone(), spike: config.period + Duration::from_millis(20) };
         let camera = FaultyCamera { inner: SimCamera::new(world.clone(), view, w, h), plan: plan.clone() };
         let cfg = LoopConfig { ticks: Some(opts.ticks - base), ..config.clone() };
-        let stop = AtomicBool::new(false);
-        let mut entered = None;
-        let commands_before = last_commands_total;
+        let (stop, mut entered) = (AtomicBool::new(false), None);
+        let commands_before = recovery.commands;
         let mut status = |s: &Stats| {
             let t = base + s.counters.ticks;
             tick.store(t, Ordering::Release);
             let total = commands_before + s.counters.commands;
-            // A command this tick settles every window that has ended.
-            if total > last_commands_total {
-                while let Some(win) = plan.windows.get(next_window).filter(|w| w.end <= t) {
-                    let r = recovery.entry(win.fault.name()).or_default();
-                    *r = (*r).max(t - win.end);
-                    next_window += 1;
-                }
-                last_commands_total = total;
-            }
-            // A window that began before the previous one's recovery: that one never recovered.
-            while plan.windows.get(next_window + 1).is_some_and(|w| w.start <= t) {
-                report.unrecovered += 1;
-                next_window += 1;
-            }
-            if let Some(c) = &controller {
-                // The network faults last as long as their window.
-                let udp = plan.active().map(|f| f.udp(reply_timeout)).unwrap_or_default();
-                c.lock().expect("controller lock").faults = udp;
-            }
+            recovery.observe(&plan, t, total);
+            inject.network(&plan, reply_timeout);
             if let Some(f) = plan.active() {
                 if entered != Some(t) && plan.windows.iter().any(|w| w.start == t) {
                     entered = Some(t);
-                    match (f, &controller) {
-                        (Fault::ArmAlarm, Some(c)) => {
-                            c.lock().expect("controller lock").alarm = Some(ALARM_OUT_OF_RANGE)
-                        }
-                        (Fault::ServoDropout, Some(c)) => c.lock().expect("controller lock").servo = false,
-                        (Fault::RemoteLeft, Some(c)) => c.lock().expect("controller lock").remote = false,
-                        (Fault::ArmAlarm, None) => world.lock().expect("world lock").alarms.raise(ALARM_UNREACHABLE),
-                        (Fault::BadSwap, _) => {
-                            let (dir, c, n) = (bad_bundle.clone(), contract.clone(), refused.clone());
-                            std::thread::spawn(move || {
-                                if crate::swap::prepare(&dir, &c, kernel, Instant::now()).is_err() {
-                                    *n.lock().expect("counter lock") += 1;
-                                }
-                            });
-                        }
-                        _ => {}
-                    }
+                    inject.enter(f);
                 }
             }
             if s.counters.ticks.is_multiple_of(200) {
                 progress.set_position(t);
-                progress.set_message(format!(
-                    "commands {total}  misses {}  faults open: {}",
-                    s.counters.misses,
-                    plan.active().map_or("none", Fault::name)
-                ));
+                let open = plan.active().map_or("none", Fault::name);
+                progress.set_message(format!("commands {total}  misses {}  faults open: {open}", s.counters.misses));
             }
         };
+        let clock = Arc::new(FastClock::new());
         let (stats, result) = pipeline::run(
             &cfg,
-            Arc::new(FastClock::new()),
+            clock,
             Box::new(camera),
             Box::new(brain),
             crossbeam_channel::never(),
@@ -286,55 +380,24 @@ pub fn run(opts: &SoakOptions, out: &mut impl Write) -> Result<SoakReport, CliEr
             &stop,
             &mut status,
         );
-        report.commands += stats.counters.commands;
-        report.misses += stats.counters.misses;
-        report.queue_full += stats.counters.queue_full;
-        report.cut_late += stats.counters.cut_late;
-        report.link_faults += stats.counters.link_faults;
-        report.recoveries += stats.counters.recoveries;
+        absorb(&mut report, &stats, result, base, &inject);
         base += stats.counters.ticks.max(1);
-        match result {
-            Ok(()) => {}
-            Err(PipelineError::Robot(
-                RobotError::Alarm(_) | RobotError::ControllerAlarm { .. } | RobotError::NotReady { .. },
-            )) => {
-                report.alarm_stops += 1;
-                // The loop stopped the arm with the gripper open; the operator clears the
-                // alarm (and puts the controller back in remote mode).
-                let mut w = world.lock().expect("world lock");
-                if w.gripper != Gripper::Open {
-                    report.errors.push(format!("tick {base}: alarm stop left the gripper closed"));
-                }
-                w.alarms.clear();
-                if let Some(c) = &controller {
-                    let mut c = c.lock().expect("controller lock");
-                    (c.alarm, c.remote, c.faults) = (None, true, Default::default());
-                }
-            }
-            Err(PipelineError::Panicked(what)) => {
-                report.panics += 1;
-                report.errors.push(format!("tick {base}: {what} thread panicked"));
-            }
-            Err(e) => report.errors.push(format!("tick {base}: {e}")),
-        }
     }
     progress.finish();
     std::thread::sleep(Duration::from_millis(300)); // let a last swap check finish
     let peer_stats = peer.stop()?;
     report.outside_box = peer_stats.outside_box;
-    report.swaps_refused = *refused.lock().expect("counter lock");
-    report.recovery_ticks_max = recovery;
+    report.swaps_refused = *inject.refused.lock().expect("counter lock");
+    (report.recovery_ticks_max, report.unrecovered) = (recovery.ticks, recovery.unrecovered);
     report.ticks = base.min(opts.ticks);
     {
         let w = world.lock().expect("world lock");
         report.safe_end = w.gripper == Gripper::Open && limits.contains(w.tip);
     }
-    let _ = std::fs::remove_dir_all(&bad_bundle);
+    // A temporary directory of our own; one left behind is harmless, so its removal may fail.
+    std::fs::remove_dir_all(&inject.bad_bundle).ok();
     report.wall_s = started.elapsed().as_secs_f64();
-    if opts.json {
-        writeln!(out, "{}", serde_json::to_string(&report).expect("a report serialises"))?;
-    } else {
-        writeln!(out, "{}", serde_json::to_string_pretty(&report).expect("a report serialises"))?;
-    }
+    let text = if opts.json { serde_json::to_string(&report) } else { serde_json::to_string_pretty(&report) };
+    writeln!(out, "{}", text.expect("a report serialises"))?;
     Ok(report)
 }
