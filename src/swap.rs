@@ -229,6 +229,7 @@ pub fn admit(dir: &Path, want: &Want<'_>, kernel: Kernel) -> Result<(String, Eng
     let state_len = engine.manifest().state_layout.len();
     let mut brain = EngineBrain::new(engine)?;
     // One step at the camera's size, so the first tick runs warm.
+    // Its result is no test of the model (a blank frame); the golden parity above was.
     let _ = brain.decide(&crate::capture::Frame::new(fw, fh), &vec![0.0; state_len]);
     // Parity and the warm-up ran greedy; the generator starts here, so the first tick's
     // draw is the seed's first.

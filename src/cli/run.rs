@@ -60,6 +60,7 @@ pub fn run(opts: &RunOptions, out: &mut impl Write) -> Result<(), CliError> {
     let mut rig = Rig::open(&profile, opts.ticks)?;
     // One step off the clock so tract's first-run allocations and caches are not tick 0's.
     let (w, h) = rig.source.size();
+    // Its result is no test of the model (a blank frame): the ticks judge it.
     let _ = rig.brain.decide(&Frame::new(w, h), &[0.0; 4]);
     let ready = started.elapsed();
 

@@ -152,6 +152,8 @@ impl<'a> Control<'a> {
         match r {
             Ok(v) => Ok(Some(v)),
             Err(e) if self.config.reconnect && e.is_link_fault() => {
+                // As far as the link allows: it has just failed, so the stop may not arrive
+                // either; the loop holds until the link is back.
                 let _ = self.arm.stop(None);
                 self.link_down_since = Some(self.tick);
                 stats.counters.link_faults += 1;

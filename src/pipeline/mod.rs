@@ -116,6 +116,7 @@ pub fn run(
 ) -> (Stats, Result<(), PipelineError>) {
     let mut stats = Stats::new(config.period);
     if let Err(e) = arm.start(config.start_gripper) {
+        // Best effort: the start's own error is what the caller must see.
         let _ = arm.stop(config.on_stop);
         return (stats, Err(e.into()));
     }

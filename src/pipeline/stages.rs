@@ -23,6 +23,8 @@ pub(super) struct Capture {
     /// A live camera runs ahead; recordings and the simulator render on request.
     pub live: bool,
     pub free_rx: Receiver<Frame>,
+    /// Buffers go back to the pool on this: its receiver lives as long as the loop, so a send
+    /// fails only while the loop is shutting down, when the buffer may be dropped.
     pub free_tx: Sender<Frame>,
     pub frame_tx: Sender<FrameItem>,
     /// The model's end too: an unread frame is taken back when a newer one is ready.
@@ -100,6 +102,7 @@ pub(super) struct Inference {
     pub job_rx: Receiver<Job>,
     pub frame_rx: Receiver<FrameItem>,
     pub want_tx: Sender<()>,
+    /// As the capture stage's: a failed send is the loop shutting down.
     pub free_tx: Sender<Frame>,
     pub outcome_tx: Sender<Outcome>,
     pub frame_timeout: Duration,
