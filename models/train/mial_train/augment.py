@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import torch
 
+from .demos import one_hot_prev
+
 
 def shift_by_cells(x, tgt, cells: int, cell_px: int, gen, prob: float = 1.0, margin_px: int | None = None):
     """Translate each image of x, with probability `prob`, by a random whole number of
@@ -238,7 +240,5 @@ def lower_tip(fs, c, cls, prev, gen, step_cm: float, stop_cm: float | None, clim
     up = m & travelling
     cls2[up, 0], cls2[up, 1], cls2[up, 2] = 1, 1, 2
     prev2 = prev.clone()
-    prev2[m, :9] = 0.0
-    for h in range(3):  # the dx, dy, dz heads' one-hot slots (model.HEAD_SIZES)
-        prev2[m, 3 * h + cls2[m, h]] = 1.0
+    prev2[m] = one_hot_prev(cls2[m])  # the teacher-forced slots follow the new labels
     return fs, c2, cls2, prev2
