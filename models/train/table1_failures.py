@@ -55,6 +55,21 @@ def col_order(table: np.ndarray, size: int, sprite: int) -> None:
           + (f", e.g. {bad[:6]}" if bad else ""))
 
 
+def list_misses(table: np.ndarray, target: np.ndarray, pred: np.ndarray, index: np.ndarray, size: int) -> None:
+    """The row profile (each column less its mean, averaged over columns: the learnt row weights
+    of the row / column form) and its steps, then one line per miss: why a miss happened is read
+    from which row and column its prediction fell in against the target's."""
+    h, w = table.shape
+    prof = (table - table.mean(axis=0, keepdims=True)).mean(axis=1)
+    print("row profile: " + " ".join(f"{v:.1f}" for v in prof))
+    print("row steps (row r less row r + 1): " + " ".join(f"{v:.1f}" for v in -np.diff(prof)))
+    (tr, tc), (pr, pc) = cell_rc(target, size, h, w), cell_rc(pred, size, h, w)
+    for i in range(len(index)):
+        print(f"scene {index[i]}: target ({target[i, 0]:.0f}, {target[i, 1]:.0f}) px, cell ({tr[i]}, {tc[i]}) "
+              f"{table[tr[i], tc[i]]:.1f}; prediction ({pred[i, 0]:.1f}, {pred[i, 1]:.1f}) px, cell ({pr[i]}, {pc[i]}) "
+              f"{table[pr[i], pc[i]]:.1f}")
+
+
 def predict(bundle: Path, images: np.ndarray) -> np.ndarray:
     """f in pixels for every image, through the bundle's two ONNX graphs."""
     vision, loc = sessions(bundle, "vision", "localize")
@@ -71,6 +86,9 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=1024)
     ap.add_argument("--seed", type=int, default=1000)
     ap.add_argument("--mial", default="./target/release/mial")
+    ap.add_argument("--list", action="store_true",
+                    help="also print the table's row profile and every miss (target and prediction, their cells "
+                         "and the table's value there)")
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         subprocess.run([a.mial, "synth", "localization", "--split", "test", "--n", str(a.n),
@@ -101,6 +119,8 @@ def main() -> None:
         print(f"misses predicting the target's own cell row, to its right (a later apple of that row shared "
               f"the mass): {(same_row & right).sum()} of {miss.sum()}")
         col_order(table, size, manifest.get("source", {}).get("sprite", 12))
+        if a.list:
+            list_misses(table, labels[miss], pred[miss], np.flatnonzero(miss), size)
         print(f"table over the bottom-right quadrant: {table[h // 2:, w // 2:].min():.2f} .. "
               f"{table[h // 2:, w // 2:].max():.2f}; bottom-left: {table[h // 2:, :w // 2].min():.1f} .. "
               f"{table[h // 2:, :w // 2].max():.1f}")
