@@ -1,6 +1,6 @@
 """Plot the collapse diagnostics of training runs (`--diag FILE.jsonl`) side by side.
 
-    python models/train/plot_diag.py [--softmax | --sign] OUT.png RUN.jsonl[=LABEL] ...
+    python models/train/plot_diag.py [--softmax | --sign | --gate [--ramp FROM TO]] OUT.png RUN.jsonl[=LABEL] ...
 
 One column per run: the loss, the fraction of g cells saturated at -1 and at +1 and with an
 exactly zero tanh gradient, the mean pre-tanh activation, and the total gradient norm.
@@ -9,6 +9,11 @@ normalised entropy, the batch's |f - target| (logged, never trained on with --au
 the gradient norm of the trunk's last 1x1 convolution. --sign plots which way the map marks
 the target (imitation runs logged with f_corr_x/y and g_skew): the loss, g's spatial mean, the
 batch's correlation of f with the target per axis (logged only) and g's skewness over the cells.
+--gate plots the score map's arrival against g's contrast (imitation runs): the loss, the
+pre-tanh map's spread (the batch's, and each map's over its own cells where logged as map_sd,
+what --score-gate reads), the score map's factor and the batch's |f - target|; a run logged
+before the factor was (no map_sd either) is drawn with the ungated warm-up given as
+`--ramp FROM TO` (dashed).
 """
 from __future__ import annotations
 
@@ -35,14 +40,31 @@ def plot_sign(ax, step, rows) -> None:
     ax[3].set_xlabel("step")
 
 
+def plot_gate(ax, step, rows, ramp: tuple[int, int] | None) -> None:
+    ax[1].semilogy(step, [max(r.get("pre_std", 0), 1e-6) for r in rows], label="batch")
+    if any("map_sd" in r for r in rows):
+        ax[1].semilogy(step, [max(r.get("map_sd", 0), 1e-6) for r in rows], label="per map")
+    if any("score_factor" in r for r in rows):
+        ax[2].plot(step, [r.get("score_factor", 0) for r in rows])
+    elif ramp is not None:
+        lo, hi = ramp
+        ax[2].plot(step, [min(1.0, max(0.0, (s - lo) / (hi - lo))) for s in step], "--")
+    ax[2].set_ylim(-0.05, 1.05)
+    ax[3].plot(step, [r.get("f_err", 0) for r in rows])
+    ax[3].set_xlabel("step")
+
+
 def main() -> int:
     args = sys.argv[1:]
     if {"-h", "--help"} & set(args):
         print(__doc__)
         return 0
-    mode = args[0] if args and args[0] in ("--softmax", "--sign") else ""
-    softmax, sign = mode == "--softmax", mode == "--sign"
+    mode = args[0] if args and args[0] in ("--softmax", "--sign", "--gate") else ""
+    softmax, sign, gate = mode == "--softmax", mode == "--sign", mode == "--gate"
     args = args[1:] if mode else args
+    ramp = None
+    if gate and args[:1] == ["--ramp"]:
+        ramp, args = (int(args[1]), int(args[2])), args[3:]
     if len(args) < 2:
         print(__doc__)
         return 2
@@ -55,8 +77,8 @@ def main() -> int:
         ax = axes[:, col]
         ax[0].set_title(label or Path(path).stem, fontsize=9)
         ax[0].semilogy(step, [r["loss"] for r in rows])
-        if sign:
-            plot_sign(ax, step, rows)
+        if sign or gate:
+            plot_sign(ax, step, rows) if sign else plot_gate(ax, step, rows, ramp)
             continue
         if softmax:
             ax[1].plot(step, [r.get("entropy", 0) for r in rows])
@@ -75,12 +97,14 @@ def main() -> int:
         ax[3].set_xlabel("step")
     labels = {"--sign": ["action loss", "mean of g", "corr(f, target) (batch)", "skewness of g"],
               "--softmax": ["action loss", "softmax entropy (normalised)", "|f - target| (batch)",
-                            "gradient of the last 1x1 conv"]}.get(mode)
+                            "gradient of the last 1x1 conv"],
+              "--gate": ["action loss", "spread of the pre-tanh map", "score map's factor",
+                         "|f - target| (batch)"]}.get(mode)
     if labels:
         for row, name in enumerate(labels):
             axes[row, 0].set_ylabel(name)
-        if sign:
-            axes[2, 0].legend(fontsize=7)
+        if sign or gate:
+            axes[1 if gate else 2, 0].legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(out, dpi=80)
         print(f"wrote {out}")

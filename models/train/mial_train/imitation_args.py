@@ -34,6 +34,9 @@ def check(a, meta: dict, loc, h: int, w: int) -> None:
     if not (0.0 <= a.track_weight <= 1000.0) or (a.track_weight > 0 and (loc is None or not 0 < a.track_sigma <= max(h, w) // 4)):
         sys.exit(f"--track-weight {a.track_weight} --track-sigma {a.track_sigma}: a weight of 0 (off) to 1000 logits, "
                  "a width above 0 up to the feature map's side in cells, and only for a spatial-softmax localizer")
+    if a.score_gate is not None and (a.score_warmup is None or loc is None or not 0.0 <= a.score_gate < 10.0):
+        sys.exit(f"--score-gate {a.score_gate}: holds --score-warmup's ramp, so it needs --score-warmup FROM TO and "
+                 "the score map (--method score); a spread from 0 (never holds) below 10")
     if a.track_in_fit and a.track_weight == 0:
         sys.exit("--track-in-fit: fits the policy stage on tracked f; give --track-weight A too")
     if a.refine_centre != "f" and a.refine == 0:
@@ -133,6 +136,11 @@ def add_e2e_args(g) -> None:
                     help="bring the frozen score map in late: its weight is 0 before step FROM and rises "
                          "linearly to --score-init at step TO, so the softmax starts broad and every cell "
                          "gets a gradient while g learns what to mark (off by default)")
+    g.add_argument("--score-gate", type=float, metavar="SD",
+                    help="hold --score-warmup's ramp while g has no contrast: from FROM on, its clock "
+                         "advances only on steps whose pre-tanh map spreads over its cells by at least "
+                         "SD (the batch's mean), so the score map, which takes f to the first rows of a "
+                         "map without contrast, comes in once g marks something (off by default)")
     g.add_argument("--policy-first", type=int, default=0, metavar="STEPS",
                     help="hold the trunk for the first STEPS steps, training the policy alone on the "
                          "untrained network's f, so that the trunk's first gradients carry what the "

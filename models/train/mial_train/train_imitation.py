@@ -61,15 +61,24 @@ def occlusions(xb: torch.Tensor, step: int, a, gen, trunk, head) -> torch.Tensor
     return xb
 
 
-def localizer_schedule(loc, a, step: int) -> None:
+def localizer_schedule(loc, a, step: int, score_step: int | None = None) -> None:
     """The softmax's softening (--anneal-steps) and the score map's warm-up (--score-warmup)
-    at this step; both reach 1, the paper's layer, when they end."""
+    at this step; both reach 1, the paper's layer, when they end. `score_step` is the warm-up's
+    own clock where --score-gate holds it back (the step itself otherwise)."""
     if loc is None:
         return
     loc.temperature = loop.anneal_factor(a, step)
     if a.score_warmup is not None:
         lo, hi = a.score_warmup
-        loc.score_factor = loop.ramp(step, lo, hi - lo)
+        loc.score_factor = loop.ramp(step if score_step is None else score_step, lo, hi - lo)
+
+
+def map_contrast(a, u: torch.Tensor) -> float:
+    """The batch's mean spatial spread of the pre-tanh map, over every rank: what --score-gate
+    reads. A map's spread over its own cells, not the batch's, so that a level differing from
+    image to image does not count as contrast."""
+    sd = u.detach().float().flatten(1).std(dim=1).mean()
+    return float(loop.global_mean(a, sd))
 
 
 def build(a, h: int, w: int):
@@ -124,6 +133,9 @@ class EndToEnd:
         self.x, self.c, self.cls, self.tgt, self.prev, self.pool, self.meta = data
         self.trunk, self.loc, self.reg, self.policy = nets
         self.gen = torch.Generator().manual_seed(a.seed)
+        # The score map's warm-up clock under --score-gate: it starts at FROM and advances on the
+        # steps whose map has the contrast asked for (the run's step otherwise).
+        self.score_step = a.score_warmup[0] if a.score_warmup is not None else 0
 
     def policy_f(self, step: int, f: torch.Tensor) -> torch.Tensor:
         # While the trunk is held, f is nearly constant and its weights would drift as a bias
@@ -134,7 +146,8 @@ class EndToEnd:
     def frames(self, step: int):
         """This step's batch drawn and augmented on every rank, and this rank's share of it."""
         a, gen, loc = self.a, self.gen, self.loc
-        localizer_schedule(loc, a, step)
+        gated = a.score_gate is not None and a.score_warmup is not None and step > a.score_warmup[0]
+        localizer_schedule(loc, a, step, self.score_step if gated else None)
         if a.zero_f_weights and step == a.policy_first + 1:  # the release (policy_f)
             with torch.no_grad():
                 self.policy.trunk[0].weight[:, :2].zero_()  # its first inputs are f (x, y)
@@ -161,6 +174,8 @@ class EndToEnd:
             u, g = self.trunk.features(xb, a.tanh_fp32)
         # The localizer in f32: score differences of neighbouring cells (1/(H*W)) vanish in bf16.
         f = loc(g.float()) if loc is not None else self.reg(g.float())
+        if a.score_gate is not None and a.score_warmup is not None and step >= a.score_warmup[0]:
+            self.score_step += map_contrast(a, u) >= a.score_gate
         keep_a = ~moved
         logits = self.policy(self.policy_f(step, f.float())[keep_a], cb[keep_a], pb[keep_a])
         # Summed over this rank's kept samples, divided by the whole batch's: the ranks' mean
@@ -175,8 +190,11 @@ class EndToEnd:
         loss = loss + level_cap_penalty(u, a.level_cap, a.level_weight)
         f_err = float(((f.detach().float() - tb) ** 2).sum(dim=1).sqrt().mean())
         self.last.update(g=g.detach(), f_err=f_err, f_mean=f.detach().float().mean(0).tolist())
-        return Batch(loss, g=g, logits=z, pre=u, log={"f_err": f_err, **f_corr(f.detach().float(), tb),
-                                                      "g_skew": float(skewness(g.detach(), 1e-6).mean())})
+        log = {"f_err": f_err, **f_corr(f.detach().float(), tb), "g_skew": float(skewness(g.detach(), 1e-6).mean()),
+               "map_sd": float(u.detach().float().flatten(1).std(dim=1).mean())}
+        if loc is not None:
+            log["score_factor"] = float(loc.score_factor)
+        return Batch(loss, g=g, logits=z, pre=u, log=log)
 
     def progress(self, step: int) -> str:
         # g pinned at -1 everywhere is the collapse to a constant f: worth seeing early.
@@ -197,6 +215,19 @@ class EndToEnd:
             self.trunk.train()
             msg += f" held-out |f - target| {float(err):.3f} action loss {float(act):.3f}"
         return msg
+
+
+def score_gate_report(a, loc, tag: str) -> float | None:
+    """The score map's factor the end-to-end stage ended on under --score-gate (None without it).
+    The exported layer has the whole score map whatever the stage reached, so a run whose gate
+    held the warm-up past its end is said to be one, loudly, and the manifest records it."""
+    if a.score_gate is None or loc is None or a.steps == 0:
+        return None
+    if loc.score_factor < 1.0:
+        print(f"{tag} warning: --score-gate {a.score_gate} held the score map's warm-up to a factor of "
+              f"{loc.score_factor:.3f} by the last step, and the exported layer has it whole: run longer "
+              "(--steps) or lower --score-gate", file=sys.stderr, flush=True)
+    return float(loc.score_factor)
 
 
 def frozen_vision(a, trunk, loc, reg):
@@ -248,6 +279,7 @@ def main(argv=None) -> int:
                     trunk=trunk, tag=tag, every=e2e.progress)
     if a.rank != 0:
         return 0  # every rank holds the same weights; rank 0 fits the policy stage and exports
+    a.score_factor_end = score_gate_report(a, loc, tag)
     vision, loc = frozen_vision(a, trunk, loc, reg)
     policy = policy.cpu().eval()
     # The runtime tracks (the manifest); the fit sees each frame's f on its own unless asked.
@@ -287,7 +319,7 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                 "shift_cells": a.shift_cells, "table_shift_cells": a.table_shift_cells,
                 "occlude": a.occlude, "occlude_at_f": a.occlude_at_f,
                 "occlude_at_f_from": a.occlude_at_f_from,
-                "anneal_steps": a.anneal_steps, "score_warmup": a.score_warmup, "policy_first": a.policy_first, "trunk_warmup": a.trunk_warmup, "zero_f_weights": a.zero_f_weights,
+                "anneal_steps": a.anneal_steps, "score_warmup": a.score_warmup, "score_gate": a.score_gate, "score_factor_end": a.score_factor_end, "policy_first": a.policy_first, "trunk_warmup": a.trunk_warmup, "zero_f_weights": a.zero_f_weights,
                 "peak_up": a.peak_up,
                 **({"level_cap": a.level_cap, "level_weight": a.level_weight} if a.level_cap is not None else {}),
                 "vision_from": recipe.relative(a.vision_from), **({"policy_from": recipe.relative(a.policy_from)} if a.policy_from else {}),

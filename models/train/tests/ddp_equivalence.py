@@ -1,5 +1,6 @@
 """Two processes under torchrun (gloo, DistributedDataParallel) train the same weights as one
-process at the same global batch, for both trainers.
+process at the same global batch, for both trainers; and the imitation trainer's --score-gate
+at 0 is its plain warm-up, bit for bit.
 
     cd models/train && python tests/ddp_equivalence.py LOCALIZATION_DATA RECORDING
 
@@ -53,7 +54,7 @@ def main() -> int:
         ("mial_train.train_imitation", ["--method", "score", "--data", str(rec), "--shift-cells", "2",
                                         "--shift-prob", "0.5", "--aux-f", "1", "--dropout", "0",
                                         "--table-shift-cells", "2", "--entropy-floor", "0.1", "--policy-first", "3",
-                                        "--lr-policy-e2e", "3e-3", "--score-warmup", "2", "6",
+                                        "--lr-policy-e2e", "3e-3", "--score-warmup", "2", "6", "--score-gate", "0.005",
                                         "--anneal-steps", "6", "--occlude", "4", "--occlude-prob", "0.5"]),
     ]
     with tempfile.TemporaryDirectory() as d:
@@ -62,6 +63,15 @@ def main() -> int:
             train(module, args + common, one, 1)
             train(module, args + common, two, 2)
             compare(one, two, module)
+        # --score-gate 0 never holds the warm-up's clock: the run is the ungated one, bit for bit
+        # (the gate's bookkeeping adds no draw from the random stream and no term to the loss).
+        args = [x for x in jobs[1][1] if x not in ("--score-gate", "0.005")] + common
+        plain, gated = Path(d) / "plain", Path(d) / "gate0"
+        train(jobs[1][0], args, plain, 1)
+        train(jobs[1][0], args + ["--score-gate", "0"], gated, 1)
+        a, b = weights(plain), weights(gated)
+        assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a), "--score-gate 0 changed the run"
+        print(f"--score-gate 0: the ungated run's weights exactly, over {len(a)} tensors")
     return 0
 
 
