@@ -73,12 +73,11 @@ def localizer_schedule(loc, a, step: int, score_step: int | None = None) -> None
         loc.score_factor = loop.ramp(step if score_step is None else score_step, lo, hi - lo)
 
 
-def map_contrast(a, u: torch.Tensor) -> float:
-    """The batch's mean spatial spread of the pre-tanh map, over every rank: what --score-gate
-    reads. A map's spread over its own cells, not the batch's, so that a level differing from
-    image to image does not count as contrast."""
-    sd = u.detach().float().flatten(1).std(dim=1).mean()
-    return float(loop.global_mean(a, sd))
+def map_spread(u: torch.Tensor) -> torch.Tensor:
+    """This rank's mean over its maps of each pre-tanh map's spread over its own cells (what
+    --score-gate reads, averaged over the ranks): a map's own spread, not the batch's, so that
+    a level differing from image to image does not count as contrast."""
+    return u.detach().float().flatten(1).std(dim=1).mean()
 
 
 def build(a, h: int, w: int):
@@ -146,7 +145,7 @@ class EndToEnd:
     def frames(self, step: int):
         """This step's batch drawn and augmented on every rank, and this rank's share of it."""
         a, gen, loc = self.a, self.gen, self.loc
-        gated = a.score_gate is not None and a.score_warmup is not None and step > a.score_warmup[0]
+        gated = a.score_gate is not None and step > a.score_warmup[0]  # check(): a gate has a warm-up
         localizer_schedule(loc, a, step, self.score_step if gated else None)
         if a.zero_f_weights and step == a.policy_first + 1:  # the release (policy_f)
             with torch.no_grad():
@@ -174,8 +173,9 @@ class EndToEnd:
             u, g = self.trunk.features(xb, a.tanh_fp32)
         # The localizer in f32: score differences of neighbouring cells (1/(H*W)) vanish in bf16.
         f = loc(g.float()) if loc is not None else self.reg(g.float())
-        if a.score_gate is not None and a.score_warmup is not None and step >= a.score_warmup[0]:
-            self.score_step += map_contrast(a, u) >= a.score_gate
+        spread = map_spread(u)
+        if a.score_gate is not None and step >= a.score_warmup[0]:
+            self.score_step += float(loop.global_mean(a, spread)) >= a.score_gate
         keep_a = ~moved
         logits = self.policy(self.policy_f(step, f.float())[keep_a], cb[keep_a], pb[keep_a])
         # Summed over this rank's kept samples, divided by the whole batch's: the ranks' mean
@@ -191,7 +191,7 @@ class EndToEnd:
         f_err = float(((f.detach().float() - tb) ** 2).sum(dim=1).sqrt().mean())
         self.last.update(g=g.detach(), f_err=f_err, f_mean=f.detach().float().mean(0).tolist())
         log = {"f_err": f_err, **f_corr(f.detach().float(), tb), "g_skew": float(skewness(g.detach(), 1e-6).mean()),
-               "map_sd": float(u.detach().float().flatten(1).std(dim=1).mean())}
+               "map_sd": float(spread)}
         if loc is not None:
             log["score_factor"] = float(loc.score_factor)
         return Batch(loss, g=g, logits=z, pre=u, log=log)
