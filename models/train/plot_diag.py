@@ -77,8 +77,11 @@ def main() -> int:
         ax = axes[:, col]
         ax[0].set_title(label or Path(path).stem, fontsize=9)
         ax[0].semilogy(step, [r["loss"] for r in rows])
-        if sign or gate:
-            plot_sign(ax, step, rows) if sign else plot_gate(ax, step, rows, ramp)
+        if sign:
+            plot_sign(ax, step, rows)
+            continue
+        if gate:
+            plot_gate(ax, step, rows, ramp)
             continue
         if softmax:
             ax[1].plot(step, [r.get("entropy", 0) for r in rows])
