@@ -34,6 +34,8 @@ def fit(a: argparse.Namespace, seed: int) -> Path:
     out = (a.out_dir / f"seed-{seed}").resolve()
     cmd = [sys.executable, "-m", "mial_train.train_imitation", "--recipe", str(a.recipe), "--data",
            str(a.data.resolve()), "--val", str(a.val.resolve()), "--seed", str(seed), "--out", str(out)]
+    if a.vision_from is not None:
+        cmd += ["--vision-from", str(a.vision_from.resolve())]
     print(f"[seed {seed}] fitting: {' '.join(cmd[1:])}", file=sys.stderr, flush=True)
     subprocess.run(cmd, cwd=ROOT / "models" / "train", check=True, stdout=subprocess.DEVNULL)
     return out
@@ -57,6 +59,12 @@ def main() -> None:
     ap.add_argument("--out-dir", type=Path, required=True, help="one bundle per seed: OUT/seed-S")
     ap.add_argument("--layouts", type=int, default=2000, help="first validation layout (default 2000)")
     ap.add_argument("--episodes", type=int, default=40, help="validation layouts per rollout (default 40)")
+    ap.add_argument("--vision-from", type=Path, metavar="BUNDLE",
+                    help="the network to fit each policy stage on, in place of the recipe's vision-from (a refitted "
+                         "reach network, say)")
+    ap.add_argument("--greedy", choices=["all", "ties"], default="all",
+                    help="roll every fit out greedy too (all, the default), or only the fits tied on drawn successes, "
+                         "the one place the rule reads greedy (ties: half the rollouts)")
     ap.add_argument("--mial", type=Path, default=ROOT / "target" / "release" / "mial")
     a = ap.parse_args()
     if not a.mial.exists():
@@ -64,18 +72,26 @@ def main() -> None:
     rows = []
     for seed in a.seeds:
         bundle = fit(a, seed)
-        greedy, drawn = rollout(a, bundle, False), rollout(a, bundle, True)
-        clean = all(r["misses"] == 0 and r["outside_box"] == 0 for r in (greedy, drawn))
-        rows.append((seed, greedy["success_rate"], drawn["success_rate"], clean))
-        print(f"[seed {seed}] greedy {100 * greedy['success_rate']:.1f} %, drawn {100 * drawn['success_rate']:.1f} %"
-              + ("" if clean else " (refused: deadline misses or moves outside the box)"), file=sys.stderr, flush=True)
+        drawn = rollout(a, bundle, True)
+        greedy = rollout(a, bundle, False) if a.greedy == "all" else None
+        rows.append([seed, greedy, drawn, bundle])
+        print(f"[seed {seed}] drawn {100 * drawn['success_rate']:.1f} %"
+              + ("" if greedy is None else f", greedy {100 * greedy['success_rate']:.1f} %"), file=sys.stderr, flush=True)
+    if a.greedy == "ties":
+        clean = [r for r in rows if r[2]["misses"] == 0 and r[2]["outside_box"] == 0]
+        top = [r for r in clean if r[2]["success_rate"] == max((q[2]["success_rate"] for q in clean), default=-1)]
+        for r in top if len(top) > 1 else []:
+            r[1] = rollout(a, r[3], False)
+    rows = [(seed, g, d, all(x["misses"] == 0 and x["outside_box"] == 0 for x in (g, d) if x is not None))
+            for seed, g, d, _ in rows]
     print(f"| seed | greedy (layouts {a.layouts}-{a.layouts + a.episodes - 1}) | drawn at T = 1 |\n|---|---|---|")
     for seed, g, d, clean in rows:
-        print(f"| {seed} | {100 * g:.1f} % | {100 * d:.1f} %{'' if clean else ' (refused)'} |")
+        gs = "–" if g is None else f"{100 * g['success_rate']:.1f} %"
+        print(f"| {seed} | {gs} | {100 * d['success_rate']:.1f} %{'' if clean else ' (refused: deadline misses or moves outside the box)'} |")
     ok = [r for r in rows if r[3]]
     if not ok:
         sys.exit("no seed rolled out cleanly")
-    best = max(ok, key=lambda r: (r[2], r[1], -r[0]))
+    best = max(ok, key=lambda r: (r[2]["success_rate"], -1 if r[1] is None else r[1]["success_rate"], -r[0]))
     print(f"\nchosen: seed {best[0]} ({a.out_dir / f'seed-{best[0]}'})")
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from . import loop
 from .loop import add_live_range_args, add_loop_args
+from .model import PAPER_WIDTHS
 from .policy_stage import FLOOR_MM, reverses
 
 
@@ -182,6 +183,9 @@ def add_policy_args(g) -> None:
                     help="fit K policies in the --policy-steps stage (the first is the end-to-end one, the "
                          "others fresh) and export their mixture as one policy.onnx (beyond the paper; 1: off). "
                          "Measured on reach, K = 5: no gain (docs/experiments/table2.md)")
+    g.add_argument("--policy-width", type=int, nargs=3, default=list(PAPER_WIDTHS), metavar=("H1", "H2", "HEAD"),
+                    help="the policy's hidden widths: its two shared layers and each head's (default 16 7 8, the "
+                         "paper's FC16-FC7 and FC8; beyond the paper otherwise). Same bundle contract")
     g.add_argument("--lr-policy", type=float, default=3e-3, help="Adam lr of the --policy-steps stage")
     g.add_argument("--policy-decay", type=float, default=0.0, metavar="W",
                     help="--policy-steps with AdamW's decoupled weight decay W (default 0: plain Adam; beyond "

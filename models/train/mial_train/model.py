@@ -252,19 +252,26 @@ def exported_layer(loc):
             loc.temperature, loc.score_factor = saved
 
 
+# The paper's control layers (Fig. 2): FC16-ReLU-FC7-ReLU, each head FC8-ReLU.
+PAPER_WIDTHS = (16, 7, 8)
+
+
 class Policy(nn.Module):
     """(f, c) -> FC16-ReLU-FC7-ReLU -> h; head i: (h, one-hot a_<i) -> FC8-ReLU-FC(3|2).
 
     `forward` takes the previous actions as one concatenated one-hot vector `prev`
     [N, 11] and returns all heads' logits [N, 11]; head i reads only the slots of the
-    heads before it, so calling it once per head while filling `prev` in is eq. (1)."""
+    heads before it, so calling it once per head while filling `prev` in is eq. (1).
+    `widths` (first, second, head hidden layer) defaults to the paper's (16, 7, 8); other
+    widths keep the same inputs, outputs and bundle contract."""
 
-    def __init__(self, f_size: int = 2, state_size: int = STATE_SIZE):
+    def __init__(self, f_size: int = 2, state_size: int = STATE_SIZE, widths: tuple[int, int, int] = PAPER_WIDTHS):
         super().__init__()
-        self.trunk = nn.Sequential(nn.Linear(f_size + state_size, 16), nn.ReLU(), nn.Linear(16, 7), nn.ReLU())
+        w1, w2, wh = widths
+        self.trunk = nn.Sequential(nn.Linear(f_size + state_size, w1), nn.ReLU(), nn.Linear(w1, w2), nn.ReLU())
         self.offsets = [sum(HEAD_SIZES[:i]) for i in range(len(HEAD_SIZES))]
         self.heads = nn.ModuleList(
-            nn.Sequential(nn.Linear(7 + self.offsets[i], 8), nn.ReLU(), nn.Linear(8, size))
+            nn.Sequential(nn.Linear(w2 + self.offsets[i], wh), nn.ReLU(), nn.Linear(wh, size))
             for i, size in enumerate(HEAD_SIZES)
         )
 

@@ -13,7 +13,7 @@ import torch
 
 from .augment import calibration, lower_tip, mirror_scene, reverse_x, shift_scene, tip_point
 from .demos import DZ_DOWN, heads_loss, load, locate, one_hot_prev
-from .model import GatedPolicy, Policy, PolicyEnsemble
+from .model import PAPER_WIDTHS, GatedPolicy, Policy, PolicyEnsemble
 
 # The simulated tasks' workspace floor, mm (sim::task::Task::limits): the lowest tip height a
 # rollout reaches, where the safety stage clamps every further step down.
@@ -25,8 +25,8 @@ class NormalisedPolicy(Policy):
     cm and 0/1, f stays unit image coordinates, while the first layer sees inputs of unit scale
     (without it, c in cm drowns f in [0, 1] and the policy learns to ignore the image)."""
 
-    def __init__(self, mean, std):
-        super().__init__()
+    def __init__(self, mean, std, widths=PAPER_WIDTHS):
+        super().__init__(widths=tuple(widths))
         self.register_buffer("c_mean", torch.as_tensor(mean, dtype=torch.float32))
         self.register_buffer("c_std", torch.as_tensor(std, dtype=torch.float32))
 
@@ -43,8 +43,8 @@ class RelativePolicy(NormalisedPolicy):
     the target relative to the tip, and with that difference as an input a move the
     demonstrations made from one place is the same input from another."""
 
-    def __init__(self, mean, std, view: dict):
-        super().__init__(mean, std)
+    def __init__(self, mean, std, view: dict, widths=PAPER_WIDTHS):
+        super().__init__(mean, std, widths)
         scale, origin = calibration(view)  # fixed inside the graph, so the contract stays (f, c, prev)
         self.register_buffer("tip_scale", scale)
         self.register_buffer("tip_origin", origin)
@@ -153,8 +153,8 @@ def new_policy(a, mean, std, meta) -> NormalisedPolicy:
         if "view_mm" not in meta:
             sys.exit(f"--policy-input {a.policy_input}: {a.data} has no camera calibration (meta.json view_mm)")
         kind = RelativePolicy if a.policy_input == "relative" else DisplacementPolicy
-        return kind(mean, std, meta["view_mm"])
-    return NormalisedPolicy(mean, std)
+        return kind(mean, std, meta["view_mm"], a.policy_width)
+    return NormalisedPolicy(mean, std, a.policy_width)
 
 
 def fit_policy(policy, fs, c, cls, prev, steps: int, lr: float, tag: str,

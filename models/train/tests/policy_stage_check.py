@@ -25,6 +25,9 @@
   up from below the travel height otherwise or below 15 mm), on a height the arm's 10 mm steps
   reach from the frame's own, down to the 5 mm floor; every other frame, the gripper closed or
   not chosen, as it was; each option alone leaves the other kind of frame alone.
+- `--policy-width`: a policy of other hidden widths has them (the default the paper's FC16-FC7,
+  FC8 heads) and exports to an ONNX graph of the same contract whose logits onnxruntime
+  computes as PyTorch does.
 - `DisplacementPolicy`: with the gripper open its actions are those of the same placement with
   the table moved (tip and f together through the camera), and with it closed they are not
   (the carry needs the tip's place).
@@ -40,7 +43,8 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from mial_train.augment import lower_tip, mirror_scene, reverse_x  # noqa: E402
-from mial_train.model import GatedPolicy  # noqa: E402
+from mial_train.bundle import export_onnx  # noqa: E402
+from mial_train.model import PAPER_WIDTHS, GatedPolicy  # noqa: E402
 from mial_train.policy_stage import DisplacementPolicy, RelativePolicy, approach_offset  # noqa: E402
 
 VIEW = {"x_near": 0.0, "x_far": 370.0, "y_left": 185.0, "y_right": -185.0}  # sim/task.rs TASK_VIEW
@@ -234,6 +238,36 @@ def check_displacement(tx, ty, px, py, prev) -> int:
     return 0
 
 
+def check_width(f, c, prev) -> int:
+    """`--policy-width` (module docstring): the widths are the layers', the graph PyTorch's."""
+    import tempfile
+
+    import numpy as np
+    import onnxruntime as ort
+
+    for widths in (PAPER_WIDTHS, (32, 12, 10)):
+        torch.manual_seed(5)
+        policy = RelativePolicy(torch.tensor([22.0, 0.0, 4.0, 0.3]), torch.tensor([4.0, 8.0, 2.0, 0.5]), VIEW, widths)
+        got = (policy.trunk[0].out_features, policy.trunk[2].out_features, policy.heads[0][0].out_features)
+        if got != tuple(widths):
+            print(f"FAIL --policy-width {widths}: the layers are {got}")
+            return 1
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "policy.onnx"
+            # One frame a call, as the runtime runs it.
+            export_onnx(policy, (f[:1], c[:1], prev[:1]), path, ["f", "c", "prev"], ["logits"])
+            sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+            ort_out = np.concatenate([sess.run(None, {"f": f[i:i + 1].numpy(), "c": c[i:i + 1].numpy(),
+                                                      "prev": prev[i:i + 1].numpy()})[0] for i in range(32)])
+        with torch.no_grad():
+            want = policy(f[:32], c[:32], prev[:32]).numpy()
+        err = np.abs(ort_out - want).max()
+        if not err <= 1e-4:  # NaN fails too
+            print(f"FAIL --policy-width {widths}: onnxruntime's logits differ from PyTorch's by {err:.2e}")
+            return 1
+    return 0
+
+
 def main() -> int:
     g = torch.Generator().manual_seed(0)
     n = 512
@@ -273,11 +307,11 @@ def main() -> int:
     if not torch.allclose(tip, want, atol=1e-6):
         print(f"FAIL RelativePolicy: the point below the tip is off by {float((tip - want).abs().max()):.2e}")
         return 1
-    if check_displacement(tx, ty, px, py, prev):
+    if check_displacement(tx, ty, px, py, prev) or check_width(f, c, prev):
         return 1
     print("ok: mirror_scene is the mirrored table, reverse_x the target reflected about the tip (its frame choices, "
           "appended or in place); approach_offset reads the planted offset; GatedPolicy's gate is the placement's; RelativePolicy's tip point is the camera's; "
-          "DisplacementPolicy moves with the table while open; lower_tip labels as the expert at the new height")
+          "DisplacementPolicy moves with the table while open; other policy widths export as PyTorch computes them; lower_tip labels as the expert at the new height")
     return 0
 
 
