@@ -11,7 +11,8 @@ Run from the repository root, after `cargo build --release`. Each seed is traine
 --bundle OUT/seed-S --episodes N --seed LAYOUTS`, greedy and drawn at T = 1. The best seed has
 the most drawn successes (Table II's figure), ties by greedy, then by the lower seed; a fit
 that misses a deadline or moves outside the box is refused, since the rollout was not the
-policy's. Prints a markdown table and the chosen seed; each rollout's JSON is kept beside its
+policy's (`--greedy ties`: greedy rolled out only for the fits tied on drawn successes;
+`--vision-from NET`: every seed fitted on NET in place of the recipe's network). Prints a markdown table and the chosen seed; each rollout's JSON is kept beside its
 bundle (OUT/seed-S/rollout-{greedy,drawn}.json). Put the chosen seed in the recipe to make the
 committed bundle. Used for models/il-paper-pick-place-score (docs/experiments/table2.md, "How
 much of Table II is the draw"). Keep --layouts clear of the layouts you report (Table II uses
@@ -49,6 +50,11 @@ def rollout(a: argparse.Namespace, bundle: Path, drawn: bool) -> dict:
     return report
 
 
+def clean(report: dict | None) -> bool:
+    """A rollout the policy alone decided: no missed deadline, no move outside the box."""
+    return report is None or (report["misses"] == 0 and report["outside_box"] == 0)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--task", required=True, choices=["reach", "push", "pick-place"])
@@ -78,16 +84,15 @@ def main() -> None:
         print(f"[seed {seed}] drawn {100 * drawn['success_rate']:.1f} %"
               + ("" if greedy is None else f", greedy {100 * greedy['success_rate']:.1f} %"), file=sys.stderr, flush=True)
     if a.greedy == "ties":
-        clean = [r for r in rows if r[2]["misses"] == 0 and r[2]["outside_box"] == 0]
-        top = [r for r in clean if r[2]["success_rate"] == max((q[2]["success_rate"] for q in clean), default=-1)]
+        ok = [r for r in rows if clean(r[2])]
+        top = [r for r in ok if r[2]["success_rate"] == max((q[2]["success_rate"] for q in ok), default=-1)]
         for r in top if len(top) > 1 else []:
             r[1] = rollout(a, r[3], False)
-    rows = [(seed, g, d, all(x["misses"] == 0 and x["outside_box"] == 0 for x in (g, d) if x is not None))
-            for seed, g, d, _ in rows]
+    rows = [(seed, g, d, clean(g) and clean(d)) for seed, g, d, _ in rows]
     print(f"| seed | greedy (layouts {a.layouts}-{a.layouts + a.episodes - 1}) | drawn at T = 1 |\n|---|---|---|")
-    for seed, g, d, clean in rows:
+    for seed, g, d, fine in rows:
         gs = "–" if g is None else f"{100 * g['success_rate']:.1f} %"
-        print(f"| {seed} | {gs} | {100 * d['success_rate']:.1f} %{'' if clean else ' (refused: deadline misses or moves outside the box)'} |")
+        print(f"| {seed} | {gs} | {100 * d['success_rate']:.1f} %{'' if fine else ' (refused: deadline misses or moves outside the box)'} |")
     ok = [r for r in rows if r[3]]
     if not ok:
         sys.exit("no seed rolled out cleanly")
