@@ -10,6 +10,7 @@ import sys
 
 import numpy as np
 import torch
+from torch import nn
 
 from .augment import calibration, lower_tip, mirror_scene, reverse_x, shift_scene, tip_point
 from .demos import DZ_DOWN, heads_loss, load, locate, one_hot_prev
@@ -76,6 +77,39 @@ class DisplacementPolicy(RelativePolicy):
         s = super().state(c)
         closed = (c[:, 3:4] >= 0.5).to(s.dtype)
         return torch.cat([s[:, :2] * closed, s[:, 2:]], dim=1)
+
+
+class AxesPolicy(RelativePolicy):
+    """`--policy-input axes` (beyond the paper): as `relative`, with the dx and dy heads each
+    its own small network that sees only its own table axis: dx the target's displacement from
+    the tip down the image (the table's x), the tip's x, its height and the gripper; dy the
+    displacement across (y) and the tip's y with the same two. dz and the gripper keep the
+    paper's shared layers on everything, and the autoregressive order (dz reads the dx and dy
+    drawn). Why: the expert moves each axis toward its target independently
+    (sim::task::Task::expert: dx = sign of x's displacement, dy of y's, down once above), so
+    this is its structure, the paper's own argument for an inductive bias that saves samples;
+    with one shared first layer a target near the robot and to one side is a displacement no
+    demonstration made (table2.md, "Where reach fails"), while each axis alone has been seen
+    (targets behind the tip, and far to one side). Same bundle contract: the paper's heads for
+    dx and dy stay in the graph, unused."""
+
+    def __init__(self, mean, std, view: dict, widths=PAPER_WIDTHS):
+        super().__init__(mean, std, view, widths)
+        w1, _, wh = widths
+
+        def branch() -> nn.Sequential:
+            return nn.Sequential(nn.Linear(4, w1), nn.ReLU(), nn.Linear(w1, wh), nn.ReLU(), nn.Linear(wh, 3))
+
+        self.along = nn.ModuleList([branch(), branch()])
+
+    def forward(self, f, c, prev):
+        tip = c[:, [1, 0]] * self.tip_scale - self.tip_origin
+        d, s = (f - tip) / 0.25, self.state(c)
+        rest = Policy.forward(self, d, s, prev)[:, 6:]
+        # Image v runs along the table's x, u along its y (augment.calibration).
+        dx = self.along[0](torch.cat([d[:, 1:2], s[:, 0:1], s[:, 2:4]], dim=1))
+        dy = self.along[1](torch.cat([d[:, 0:1], s[:, 1:2], s[:, 2:4]], dim=1))
+        return torch.cat([dx, dy, rest], dim=1)
 
 
 # The largest offset across the image (unit image coordinates) `--policy-mirror` accepts: the
@@ -149,10 +183,10 @@ def mirror_offset(fs, c, episode, view: dict, about: str, data) -> float:
 
 def new_policy(a, mean, std, meta) -> NormalisedPolicy:
     """The policy `--policy-input` asks for, standardised by the demonstrations' state."""
-    if a.policy_input in ("relative", "displacement"):
+    if a.policy_input != "absolute":
         if "view_mm" not in meta:
             sys.exit(f"--policy-input {a.policy_input}: {a.data} has no camera calibration (meta.json view_mm)")
-        kind = RelativePolicy if a.policy_input == "relative" else DisplacementPolicy
+        kind = {"relative": RelativePolicy, "displacement": DisplacementPolicy, "axes": AxesPolicy}[a.policy_input]
         return kind(mean, std, meta["view_mm"], a.policy_width)
     return NormalisedPolicy(mean, std, a.policy_width)
 

@@ -31,6 +31,10 @@
 - `DisplacementPolicy`: with the gripper open its actions are those of the same placement with
   the table moved (tip and f together through the camera), and with it closed they are not
   (the carry needs the tip's place).
+- `AxesPolicy`: moving the target's and the tip's y (each by its own amount) leaves the dx
+  head's logits as they were and changes dy's and dz's; moving their x leaves dy's and changes
+  dx's and dz's; its graph exports with the same contract and onnxruntime computes its logits
+  as PyTorch does.
 
 Exits non-zero naming the first mismatch.
 """
@@ -45,7 +49,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from mial_train.augment import lower_tip, mirror_scene, reverse_x  # noqa: E402
 from mial_train.bundle import export_onnx  # noqa: E402
 from mial_train.model import PAPER_WIDTHS, GatedPolicy  # noqa: E402
-from mial_train.policy_stage import DisplacementPolicy, RelativePolicy, approach_offset  # noqa: E402
+from mial_train.policy_stage import AxesPolicy, DisplacementPolicy, RelativePolicy, approach_offset  # noqa: E402
 
 VIEW = {"x_near": 0.0, "x_far": 370.0, "y_left": 185.0, "y_right": -185.0}  # sim/task.rs TASK_VIEW
 STEP_MM = 10.0
@@ -238,13 +242,27 @@ def check_displacement(tx, ty, px, py, prev) -> int:
     return 0
 
 
-def check_width(f, c, prev) -> int:
-    """`--policy-width` (module docstring): the widths are the layers', the graph PyTorch's."""
+def onnx_error(policy, f, c, prev) -> float:
+    """The largest difference between onnxruntime's logits for `policy`'s exported graph and
+    PyTorch's, over 32 frames run one a call, as the runtime runs them."""
     import tempfile
 
     import numpy as np
     import onnxruntime as ort
 
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "policy.onnx"
+        export_onnx(policy, (f[:1], c[:1], prev[:1]), path, ["f", "c", "prev"], ["logits"])
+        sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        ort_out = np.concatenate([sess.run(None, {"f": f[i:i + 1].numpy(), "c": c[i:i + 1].numpy(),
+                                                  "prev": prev[i:i + 1].numpy()})[0] for i in range(32)])
+    with torch.no_grad():
+        want = policy(f[:32], c[:32], prev[:32]).numpy()
+    return float(np.abs(ort_out - want).max())
+
+
+def check_width(f, c, prev) -> int:
+    """`--policy-width` (module docstring): the widths are the layers', the graph PyTorch's."""
     for widths in (PAPER_WIDTHS, (32, 12, 10)):
         torch.manual_seed(5)
         policy = RelativePolicy(torch.tensor([22.0, 0.0, 4.0, 0.3]), torch.tensor([4.0, 8.0, 2.0, 0.5]), VIEW, widths)
@@ -252,19 +270,43 @@ def check_width(f, c, prev) -> int:
         if got != tuple(widths):
             print(f"FAIL --policy-width {widths}: the layers are {got}")
             return 1
-        with tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / "policy.onnx"
-            # One frame a call, as the runtime runs it.
-            export_onnx(policy, (f[:1], c[:1], prev[:1]), path, ["f", "c", "prev"], ["logits"])
-            sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-            ort_out = np.concatenate([sess.run(None, {"f": f[i:i + 1].numpy(), "c": c[i:i + 1].numpy(),
-                                                      "prev": prev[i:i + 1].numpy()})[0] for i in range(32)])
-        with torch.no_grad():
-            want = policy(f[:32], c[:32], prev[:32]).numpy()
-        err = np.abs(ort_out - want).max()
+        err = onnx_error(policy, f, c, prev)
         if not err <= 1e-4:  # NaN fails too
             print(f"FAIL --policy-width {widths}: onnxruntime's logits differ from PyTorch's by {err:.2e}")
             return 1
+    return 0
+
+
+def check_axes(tx, ty, px, py, prev) -> int:
+    """`AxesPolicy` (module docstring): each of dx and dy blind to the other table axis."""
+    torch.manual_seed(4)
+    policy = AxesPolicy(torch.tensor([22.0, 0.0, 4.0, 0.3]), torch.tensor([4.0, 8.0, 2.0, 0.5]), VIEW)
+    d1, d2 = torch.rand(len(tx)) * 80 - 40, torch.rand(len(tx)) * 80 - 40
+
+    def logits(sx_target=0.0, sx_tip=0.0, sy_target=0.0, sy_tip=0.0):
+        f = torch.stack(pixel(tx + sx_target, ty + sy_target), dim=1)
+        c = torch.stack([(px + sx_tip) / 10, (py + sy_tip) / 10, torch.full_like(px, 6.0), torch.zeros_like(px)], dim=1)
+        with torch.no_grad():
+            return policy(f, c, prev)
+
+    base = logits()
+    # (moved, head that must not change, head that must): dx is slots 0-2, dy 3-5, dz 6-8.
+    cases = {"the y's": (logits(sy_target=d1, sy_tip=d2), slice(0, 3), slice(3, 6)),
+             "the x's": (logits(sx_target=d1, sx_tip=d2), slice(3, 6), slice(0, 3))}
+    for name, (moved, still, changes) in cases.items():
+        kept = (moved[:, still] - base[:, still]).abs().max()
+        changed = (moved[:, changes] - base[:, changes]).abs().max()
+        dz = (moved[:, 6:9] - base[:, 6:9]).abs().max()
+        if not (kept <= 1e-5 and changed > 1e-3 and dz > 1e-3):
+            print(f"FAIL AxesPolicy: moving {name} of target and tip changes the blind head by {float(kept):.2e}, "
+                  f"the other by {float(changed):.2e}, dz by {float(dz):.2e}")
+            return 1
+    f = torch.stack(pixel(tx, ty), dim=1)
+    c = torch.stack([px / 10, py / 10, torch.full_like(px, 6.0), torch.zeros_like(px)], dim=1)
+    err = onnx_error(policy, f, c, prev)
+    if not err <= 1e-4:
+        print(f"FAIL AxesPolicy: onnxruntime's logits differ from PyTorch's by {err:.2e}")
+        return 1
     return 0
 
 
@@ -307,11 +349,13 @@ def main() -> int:
     if not torch.allclose(tip, want, atol=1e-6):
         print(f"FAIL RelativePolicy: the point below the tip is off by {float((tip - want).abs().max()):.2e}")
         return 1
-    if check_displacement(tx, ty, px, py, prev) or check_width(f, c, prev):
+    if check_displacement(tx, ty, px, py, prev) or check_width(f, c, prev) or check_axes(tx, ty, px, py, prev):
         return 1
     print("ok: mirror_scene is the mirrored table, reverse_x the target reflected about the tip (its frame choices, "
           "appended or in place); approach_offset reads the planted offset; GatedPolicy's gate is the placement's; RelativePolicy's tip point is the camera's; "
-          "DisplacementPolicy moves with the table while open; other policy widths export as PyTorch computes them; lower_tip labels as the expert at the new height")
+          "DisplacementPolicy moves with the table while open; other policy widths export as PyTorch computes them; "
+          "AxesPolicy's dx and dy are each blind to the other axis and export as PyTorch computes them; "
+          "lower_tip labels as the expert at the new height")
     return 0
 
 
