@@ -200,7 +200,8 @@ def add_policy_args(g) -> None:
                          "calibration, meta.json view_mm), or that with the tip's x and y hidden while the "
                          "gripper is open (displacement, beyond the paper; measured worse on reach, 72.2 / 76.5 %% against "
                          "84.5 / 85.2 %% for policy seeds 0 / 2, table2.md), or relative with dx and dy each read by its own small "
-                         "network from its own table axis alone, as the expert moves (axes, beyond the paper). "
+                         "network from its own table axis alone, as the expert moves (axes, beyond the paper; reach's "
+                         "and push's recipes, table2.md \"Each axis its own head\"). "
                          "Same bundle contract")
     g.add_argument("--policy-shift", type=float, default=0.0, metavar="MM",
                     help="--policy-steps sees each frame with the table moved by up to MM (needs the "
