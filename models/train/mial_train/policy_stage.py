@@ -91,7 +91,10 @@ class AxesPolicy(RelativePolicy):
     with one shared first layer a target near the robot and to one side is a displacement no
     demonstration made (table2.md, "Where reach fails"), while each axis alone has been seen
     (targets behind the tip, and far to one side). Same bundle contract: the paper's heads for
-    dx and dy stay in the graph, unused."""
+    dx and dy stay in the graph, unused. Measured: on reach's network every policy seed gains
+    (validation 88.5 % mean against 84.2 %), on push's too (89.5 against 85.5 %), across seven
+    reach networks nothing on the whole (-8.5 to +2.75 points): the dx head no longer sees the
+    tip's y, with which shared layers correct an f whose error along x depends on y."""
 
     def __init__(self, mean, std, view: dict, widths=PAPER_WIDTHS):
         super().__init__(mean, std, view, widths)
