@@ -90,8 +90,9 @@ class AxesPolicy(RelativePolicy):
     this is its structure, the paper's own argument for an inductive bias that saves samples;
     with one shared first layer a target near the robot and to one side is a displacement no
     demonstration made (table2.md, "Where reach fails"), while each axis alone has been seen
-    (targets behind the tip, and far to one side). Same bundle contract: the paper's heads for
-    dx and dy stay in the graph, unused. Measured: on reach's network every policy seed gains
+    (targets behind the tip, and far to one side). Same bundle contract; the paper's heads for
+    dx and dy are drawn at init as before (so every seed's other weights are as they were) and
+    then dropped. Measured: on reach's network every policy seed gains
     (validation 88.5 % mean against 84.2 %), on push's too (89.5 against 85.5 %), across seven
     reach networks nothing on the whole (-8.5 to +2.75 points): the dx head no longer sees the
     tip's y, with which shared layers correct an f whose error along x depends on y."""
@@ -104,15 +105,17 @@ class AxesPolicy(RelativePolicy):
             return nn.Sequential(nn.Linear(4, w1), nn.ReLU(), nn.Linear(w1, wh), nn.ReLU(), nn.Linear(wh, 3))
 
         self.along = nn.ModuleList([branch(), branch()])
+        self.heads[0], self.heads[1] = nn.Identity(), nn.Identity()
 
     def forward(self, f, c, prev):
         tip = c[:, [1, 0]] * self.tip_scale - self.tip_origin
         d, s = (f - tip) / 0.25, self.state(c)
-        rest = Policy.forward(self, d, s, prev)[:, 6:]
+        h = self.trunk(torch.cat([d, s], dim=1))
+        dz, grip = (self.heads[i](torch.cat([h, prev[:, : self.offsets[i]]], dim=1)) for i in (2, 3))
         # Image v runs along the table's x, u along its y (augment.calibration).
         dx = self.along[0](torch.cat([d[:, 1:2], s[:, 0:1], s[:, 2:4]], dim=1))
         dy = self.along[1](torch.cat([d[:, 0:1], s[:, 1:2], s[:, 2:4]], dim=1))
-        return torch.cat([dx, dy, rest], dim=1)
+        return torch.cat([dx, dy, dz, grip], dim=1)
 
 
 # The largest offset across the image (unit image coordinates) `--policy-mirror` accepts: the
