@@ -277,8 +277,11 @@ class Policy(nn.Module):
 
     def forward(self, f: torch.Tensor, c: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
         h = self.trunk(torch.cat([f, c], dim=1))
-        outs = [head(torch.cat([h, prev[:, : self.offsets[i]]], dim=1)) for i, head in enumerate(self.heads)]
-        return torch.cat(outs, dim=1)
+        return torch.cat([self.head(i, h, prev) for i in range(len(self.heads))], dim=1)
+
+    def head(self, i: int, h: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
+        """Head i's logits from the shared layers' h and the one-hot slots of the heads before it."""
+        return self.heads[i](torch.cat([h, prev[:, : self.offsets[i]]], dim=1))
 
 
 class PolicyEnsemble(nn.Module):

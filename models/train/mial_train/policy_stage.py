@@ -51,8 +51,11 @@ class RelativePolicy(NormalisedPolicy):
         self.register_buffer("tip_origin", origin)
 
     def forward(self, f, c, prev):
-        tip = c[:, [1, 0]] * self.tip_scale - self.tip_origin
-        return Policy.forward(self, (f - tip) / 0.25, self.state(c), prev)
+        return Policy.forward(self, self.displacement(f, c), self.state(c), prev)
+
+    def displacement(self, f, c):
+        """f minus the image point below the tip, standardised as f is."""
+        return (f - (c[:, [1, 0]] * self.tip_scale - self.tip_origin)) / 0.25
 
     def state(self, c):
         """What the first layer sees of the state: all of it, standardised."""
@@ -108,10 +111,9 @@ class AxesPolicy(RelativePolicy):
         self.heads[0], self.heads[1] = nn.Identity(), nn.Identity()
 
     def forward(self, f, c, prev):
-        tip = c[:, [1, 0]] * self.tip_scale - self.tip_origin
-        d, s = (f - tip) / 0.25, self.state(c)
+        d, s = self.displacement(f, c), self.state(c)
         h = self.trunk(torch.cat([d, s], dim=1))
-        dz, grip = (self.heads[i](torch.cat([h, prev[:, : self.offsets[i]]], dim=1)) for i in (2, 3))
+        dz, grip = (self.head(i, h, prev) for i in (2, 3))
         # Image v runs along the table's x, u along its y (augment.calibration).
         dx = self.along[0](torch.cat([d[:, 1:2], s[:, 0:1], s[:, 2:4]], dim=1))
         dy = self.along[1](torch.cat([d[:, 0:1], s[:, 1:2], s[:, 2:4]], dim=1))
