@@ -100,12 +100,17 @@ class AxesPolicy(RelativePolicy):
     reach networks nothing on the whole (-8.5 to +2.75 points): the dx head no longer sees the
     tip's y, with which shared layers correct an f whose error along x depends on y."""
 
+    # Inputs of each lateral head: its own axis's displacement, then the tip's coordinate on that
+    # axis, its height and the gripper.
+    lateral_width = 4
+
     def __init__(self, mean, std, view: dict, widths=PAPER_WIDTHS):
         super().__init__(mean, std, view, widths)
         w1, _, wh = widths
 
         def branch() -> nn.Sequential:
-            return nn.Sequential(nn.Linear(4, w1), nn.ReLU(), nn.Linear(w1, wh), nn.ReLU(), nn.Linear(wh, 3))
+            return nn.Sequential(nn.Linear(self.lateral_width, w1), nn.ReLU(), nn.Linear(w1, wh), nn.ReLU(),
+                                 nn.Linear(wh, 3))
 
         self.along = nn.ModuleList([branch(), branch()])
         self.heads[0], self.heads[1] = nn.Identity(), nn.Identity()
@@ -114,10 +119,34 @@ class AxesPolicy(RelativePolicy):
         d, s = self.displacement(f, c), self.state(c)
         h = self.trunk(torch.cat([d, s], dim=1))
         dz, grip = (self.head(i, h, prev) for i in (2, 3))
-        # Image v runs along the table's x, u along its y (augment.calibration).
-        dx = self.along[0](torch.cat([d[:, 1:2], s[:, 0:1], s[:, 2:4]], dim=1))
-        dy = self.along[1](torch.cat([d[:, 0:1], s[:, 1:2], s[:, 2:4]], dim=1))
+        dx, dy = (self.along[axis](self.lateral_input(d, s, axis)) for axis in (0, 1))
         return torch.cat([dx, dy, dz, grip], dim=1)
+
+    def lateral_input(self, d, s, axis: int):
+        """What the head of table axis `axis` (0: x, dx; 1: y, dy) reads. Image v runs along the
+        table's x, u along its y (augment.calibration)."""
+        return torch.cat([d[:, 1 - axis:2 - axis], s[:, axis:axis + 1], s[:, 2:4]], dim=1)
+
+
+class AxesDisplacementPolicy(AxesPolicy):
+    """`--policy-input axes-displacement` (beyond the paper): as `axes`, with each of the dx and
+    dy heads reading only its own axis's displacement of the target from the tip and the
+    gripper, not the tip's coordinate nor its height. Why: reach's expert moves each axis by the
+    sign of that displacement alone (sim::task::Task::expert), at every height; with the height
+    as an input the 135 frames, which all lower straight down, teach the lateral heads to stop
+    once below the travel height, so a descent begun 19 mm or more from the apple ends beside it
+    on the floor (table2.md, "How the last reach failures happen"), and with the tip's
+    coordinate they tie a move to where it was demonstrated. Measured on reach (table2.md,
+    "Each lateral head on its displacement alone"): policy seeds 0-4 on the validation layouts
+    93.15 % mean against 90.45 %, every seed at 92.5 % or more; the height alone taken away
+    (the tip's coordinate kept) 91.75 %, the arm then following f sideways near the floor where
+    the gripper covers the apple. Not for push or pick-and-place, whose experts' lateral moves
+    depend on the height (the sweep) and on the tip's place (the carry to the table's edge)."""
+
+    lateral_width = 2
+
+    def lateral_input(self, d, s, axis: int):
+        return torch.cat([d[:, 1 - axis:2 - axis], s[:, 3:4]], dim=1)
 
 
 # The largest offset across the image (unit image coordinates) `--policy-mirror` accepts: the
@@ -194,7 +223,8 @@ def new_policy(a, mean, std, meta) -> NormalisedPolicy:
     if a.policy_input != "absolute":
         if "view_mm" not in meta:
             sys.exit(f"--policy-input {a.policy_input}: {a.data} has no camera calibration (meta.json view_mm)")
-        kind = {"relative": RelativePolicy, "displacement": DisplacementPolicy, "axes": AxesPolicy}[a.policy_input]
+        kind = {"relative": RelativePolicy, "displacement": DisplacementPolicy, "axes": AxesPolicy,
+                "axes-displacement": AxesDisplacementPolicy}[a.policy_input]
         return kind(mean, std, meta["view_mm"], a.policy_width)
     return NormalisedPolicy(mean, std, a.policy_width)
 

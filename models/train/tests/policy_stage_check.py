@@ -35,6 +35,9 @@
   head's logits as they were and changes dy's and dz's; moving their x leaves dy's and changes
   dx's and dz's; its graph exports with the same contract and onnxruntime computes its logits
   as PyTorch does.
+- `AxesDisplacementPolicy`: moving the tip and the target together on both axes, or lowering
+  the tip, leaves the dx and dy heads' logits as they were and changes dz's; moving the target
+  along x alone changes dx's and not dy's, along y the other way round; it exports so too.
 
 Exits non-zero naming the first mismatch.
 """
@@ -49,7 +52,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from mial_train.augment import lower_tip, mirror_scene, reverse_x  # noqa: E402
 from mial_train.bundle import export_onnx  # noqa: E402
 from mial_train.model import PAPER_WIDTHS, GatedPolicy  # noqa: E402
-from mial_train.policy_stage import AxesPolicy, DisplacementPolicy, RelativePolicy, approach_offset  # noqa: E402
+from mial_train.policy_stage import AxesDisplacementPolicy, AxesPolicy, DisplacementPolicy, RelativePolicy, approach_offset  # noqa: E402
 
 VIEW = {"x_near": 0.0, "x_far": 370.0, "y_left": 185.0, "y_right": -185.0}  # sim/task.rs TASK_VIEW
 STEP_MM = 10.0
@@ -310,6 +313,44 @@ def check_axes(tx, ty, px, py, prev) -> int:
     return 0
 
 
+def check_axes_displacement(tx, ty, px, py, prev) -> int:
+    """`AxesDisplacementPolicy` (module docstring): dx and dy read their own displacement alone."""
+    torch.manual_seed(5)
+    policy = AxesDisplacementPolicy(torch.tensor([22.0, 0.0, 4.0, 0.3]), torch.tensor([4.0, 8.0, 2.0, 0.5]), VIEW)
+    shift, d = torch.rand(len(tx)) * 80 - 40, torch.rand(len(tx)) * 40 + 5
+
+    def logits(dx_mm=0.0, dy_mm=0.0, move=0.0, z=6.0):
+        f = torch.stack(pixel(tx + move + dx_mm, ty + move + dy_mm), dim=1)
+        c = torch.stack([(px + move) / 10, (py + move) / 10, torch.full_like(px, z), torch.zeros_like(px)], dim=1)
+        with torch.no_grad():
+            return policy(f, c, prev)
+
+    base, lateral = logits(), slice(0, 6)
+    # Tip and target moved together on both axes, or the tip lowered: the displacement kept.
+    for name, moved in (("the table moved", logits(move=shift)), ("the tip lowered", logits(z=2.0))):
+        kept = (moved[:, lateral] - base[:, lateral]).abs().max()
+        dz = (moved[:, 6:9] - base[:, 6:9]).abs().max()
+        if not (kept <= 1e-5 and dz > 1e-3):
+            print(f"FAIL AxesDisplacementPolicy: {name} changes dx / dy by {float(kept):.2e}, dz by {float(dz):.2e}")
+            return 1
+    # The target moved along x alone: dx changes, dy does not; and the other way round.
+    for name, moved, still, changes in (("x", logits(dx_mm=d), slice(3, 6), slice(0, 3)),
+                                        ("y", logits(dy_mm=d), slice(0, 3), slice(3, 6))):
+        kept = (moved[:, still] - base[:, still]).abs().max()
+        changed = (moved[:, changes] - base[:, changes]).abs().max()
+        if not (kept <= 1e-5 and changed > 1e-3):
+            print(f"FAIL AxesDisplacementPolicy: the target moved along {name} changes the other head by "
+                  f"{float(kept):.2e}, its own by {float(changed):.2e}")
+            return 1
+    f = torch.stack(pixel(tx, ty), dim=1)
+    c = torch.stack([px / 10, py / 10, torch.full_like(px, 6.0), torch.zeros_like(px)], dim=1)
+    err = onnx_error(policy, f, c, prev)
+    if not err <= 1e-4:
+        print(f"FAIL AxesDisplacementPolicy: onnxruntime's logits differ from PyTorch's by {err:.2e}")
+        return 1
+    return 0
+
+
 def main() -> int:
     g = torch.Generator().manual_seed(0)
     n = 512
@@ -349,12 +390,14 @@ def main() -> int:
     if not torch.allclose(tip, want, atol=1e-6):
         print(f"FAIL RelativePolicy: the point below the tip is off by {float((tip - want).abs().max()):.2e}")
         return 1
-    if check_displacement(tx, ty, px, py, prev) or check_width(f, c, prev) or check_axes(tx, ty, px, py, prev):
+    if (check_displacement(tx, ty, px, py, prev) or check_width(f, c, prev) or check_axes(tx, ty, px, py, prev)
+            or check_axes_displacement(tx, ty, px, py, prev)):
         return 1
     print("ok: mirror_scene is the mirrored table, reverse_x the target reflected about the tip (its frame choices, "
           "appended or in place); approach_offset reads the planted offset; GatedPolicy's gate is the placement's; RelativePolicy's tip point is the camera's; "
           "DisplacementPolicy moves with the table while open; other policy widths export as PyTorch computes them; "
           "AxesPolicy's dx and dy are each blind to the other axis and export as PyTorch computes them; "
+          "AxesDisplacementPolicy's to the tip's place and height and to the other axis, and export so too; "
           "lower_tip labels as the expert at the new height")
     return 0
 
