@@ -280,6 +280,17 @@ def check_width(f, c, prev) -> int:
     return 0
 
 
+def exports_as_computed(name: str, policy, tx, ty, px, py, prev) -> int:
+    """0 when onnxruntime computes `policy`'s exported logits as PyTorch does on these placements."""
+    f = torch.stack(pixel(tx, ty), dim=1)
+    c = torch.stack([px / 10, py / 10, torch.full_like(px, 6.0), torch.zeros_like(px)], dim=1)
+    err = onnx_error(policy, f, c, prev)
+    if not err <= 1e-4:
+        print(f"FAIL {name}: onnxruntime's logits differ from PyTorch's by {err:.2e}")
+        return 1
+    return 0
+
+
 def check_axes(tx, ty, px, py, prev) -> int:
     """`AxesPolicy` (module docstring): each of dx and dy blind to the other table axis."""
     torch.manual_seed(4)
@@ -304,13 +315,7 @@ def check_axes(tx, ty, px, py, prev) -> int:
             print(f"FAIL AxesPolicy: moving {name} of target and tip changes the blind head by {float(kept):.2e}, "
                   f"the other by {float(changed):.2e}, dz by {float(dz):.2e}")
             return 1
-    f = torch.stack(pixel(tx, ty), dim=1)
-    c = torch.stack([px / 10, py / 10, torch.full_like(px, 6.0), torch.zeros_like(px)], dim=1)
-    err = onnx_error(policy, f, c, prev)
-    if not err <= 1e-4:
-        print(f"FAIL AxesPolicy: onnxruntime's logits differ from PyTorch's by {err:.2e}")
-        return 1
-    return 0
+    return exports_as_computed("AxesPolicy", policy, tx, ty, px, py, prev)
 
 
 def check_axes_displacement(tx, ty, px, py, prev) -> int:
@@ -342,13 +347,7 @@ def check_axes_displacement(tx, ty, px, py, prev) -> int:
             print(f"FAIL AxesDisplacementPolicy: the target moved along {name} changes the other head by "
                   f"{float(kept):.2e}, its own by {float(changed):.2e}")
             return 1
-    f = torch.stack(pixel(tx, ty), dim=1)
-    c = torch.stack([px / 10, py / 10, torch.full_like(px, 6.0), torch.zeros_like(px)], dim=1)
-    err = onnx_error(policy, f, c, prev)
-    if not err <= 1e-4:
-        print(f"FAIL AxesDisplacementPolicy: onnxruntime's logits differ from PyTorch's by {err:.2e}")
-        return 1
-    return 0
+    return exports_as_computed("AxesDisplacementPolicy", policy, tx, ty, px, py, prev)
 
 
 def main() -> int:
