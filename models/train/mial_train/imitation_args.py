@@ -201,8 +201,8 @@ def add_policy_args(g) -> None:
                          "calibration, meta.json view_mm), or that with the tip's x and y hidden while the "
                          "gripper is open (displacement, beyond the paper; measured worse on reach, 72.2 / 76.5 %% against "
                          "84.5 / 85.2 %% for policy seeds 0 / 2, table2.md), or relative with dx and dy each read by its own small "
-                         "network from its own table axis alone, as the expert moves (axes, beyond the paper; reach's "
-                         "and push's recipes, table2.md \"Each axis its own head\"), or that with dx and dy reading only "
+                         "network from its own table axis alone, as the expert moves (axes, beyond the paper; push's "
+                         "recipe, table2.md \"Each axis its own head\"), or that with dx and dy reading only "
                          "their own axis's displacement and the gripper (axes-displacement, beyond the paper; "
                          "reach's recipe, table2.md \"Each lateral head on its displacement alone\"). "
                          "Same bundle contract")
@@ -272,8 +272,9 @@ def add_localizer_args(g) -> None:
                          "the score weight) by K before the policy stage, and export them so (1: as "
                          "loaded). The score map's raster step is 0.21 logits at -120, so two instances a "
                          "few raster positions apart share the softmax; K sharpens that. Measured, reach policy "
-                         "stage on five networks: K = 3 gives 69.0 / 73.5 %% greedy / drawn against 66.0 / 68.0 "
-                         "(docs/experiments/table2.md)")
+                         "stage on five networks: K = 3 gives 69.0 / 73.5 %% greedy / drawn against 66.0 / 68.0; "
+                         "with --policy-input axes-displacement, K = 5 (reach's recipe) 94.45 %% mean drawn over "
+                         "policy seeds 0-4 against 93.15 %% at 3 (docs/experiments/table2.md)")
     g.add_argument("--refine", type=int, default=0, metavar="R",
                     help="export f refined to the centroid of a second softmax over g alone in the (2R+1)^2 cells "
                          "around f's cell, and fit the policy stage on it (beyond the paper; 0: off). The score "
