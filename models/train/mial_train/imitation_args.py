@@ -232,7 +232,9 @@ def add_policy_augment_args(g) -> None:
     g.add_argument("--policy-lower-stop", type=float, default=None, metavar="MM",
                     help="--policy-steps sees half the lowering frames (demonstrated dz = -1) with the tip on a "
                          "lower height the arm's steps reach, dz labelled toward MM, the height the expert lowers "
-                         "to (reach: 20), dx and dy as demonstrated (beyond the paper; default off). Reach only")
+                         "to (reach: 20), dx and dy as demonstrated (beyond the paper; default off). Reach only. "
+                         "Measured with --policy-input axes-displacement: 95.75 %% of validation reaches against "
+                         "94.45 %% lowering to the floor, where the tip pushes its apple (the reach recipe's)")
     g.add_argument("--policy-lower-climb", action=argparse.BooleanOptionalAction, default=False,
                     help="--policy-steps sees half the travelling frames (dz = 0 at the demonstrations' highest "
                          "height) with the tip lower, labelled climb straight up (dx = dy = 0, dz = +1), the "
