@@ -165,6 +165,19 @@ def level_cap_penalty(u: torch.Tensor, cap: float | None, weight: float) -> torc
     return weight * torch.relu(u.float().flatten(1).mean(dim=1) - cap).mean()
 
 
+def level_hold_penalty(u: torch.Tensor, target: float | None, weight: float) -> torch.Tensor:
+    """Holds the map's level in place: weight * mean((mean of u over the cells - target)^2) on
+    the pre-tanh u, a restoring force on the one direction the position loss is blind to (the
+    softmax is unchanged by a constant added to its logits). The live-range penalty holds that
+    level only beyond its margin; inside it the level still swings by a unit in ten steps, and
+    a swing that flattens g leaves a learnt prior (the one-hot table) holding the softmax on one
+    cell with no gradient to the trunk (docs/experiments/collapse.md, "A late collapse"). Only
+    the level is held: the cells' contrast about it is the loss's to shape."""
+    if target is None or weight <= 0:
+        return torch.zeros(())
+    return weight * (u.float().flatten(1).mean(dim=1) - target).pow(2).mean()
+
+
 def skewness(g: torch.Tensor, std_floor: float) -> torch.Tensor:
     """Each map's skewness over its cells [N], its spread floored at `std_floor`."""
     v = g.float().flatten(1)

@@ -22,7 +22,7 @@ from torch import nn
 from . import loop, recipe
 from .augment import shift_by_cells
 from .bundle import write_bundle
-from .loop import Batch, add_live_range_args, add_loop_args, live_range_penalty
+from .loop import Batch, add_live_range_args, add_loop_args, level_hold_penalty, live_range_penalty
 from .model import Localizer, Regression, Trunk, Vision, exported_layer
 
 MEAN, STD = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
@@ -118,6 +118,13 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--fixed-batch", action=argparse.BooleanOptionalAction, default=False,
                     help="train every step on the same first --batch scenes (no sampling; ablation of batch composition)")
     add_live_range_args(ap)
+    ap.add_argument("--level-target", type=float, metavar="U",
+                    help="hold each map's mean pre-tanh value (its level) at U by --level-weight (off by "
+                         "default; e.g. -1, where the healthy runs sit: most cells below g = 0, tanh's slope "
+                         "0.42). Why: the live range holds the level only beyond its margin, and a swing "
+                         "inside it can leave the one-hot table holding the softmax (collapse.md)")
+    ap.add_argument("--level-weight", type=float, default=1.0,
+                    help="weight of mean((mean of u over the cells - --level-target)^2)")
     ap.add_argument("--bf16-head", action=argparse.BooleanOptionalAction, default=False,
                     help="run the localizer or regression head under the autocast too")
     add_loop_args(ap, steps=1500, lr=1e-3, clip=0.0)
@@ -170,7 +177,8 @@ def main(argv=None) -> int:
             else:
                 z, f = net.loc.logits(gh).flatten(1), net.loc(gh)
         loss = ((f.float() - yb) ** 2).sum(dim=1).mean()
-        return Batch(loss + live_range_penalty(u, a.live_margin, a.live_weight), g=g, logits=z, pre=u)
+        loss = loss + live_range_penalty(u, a.live_margin, a.live_weight)
+        return Batch(loss + level_hold_penalty(u, a.level_target, a.level_weight), g=g, logits=z, pre=u)
 
     def progress(step: int) -> str:
         if val is None or a.rank != 0 or not (step % 500 == 0 or step == a.steps):
@@ -201,6 +209,7 @@ def main(argv=None) -> int:
                 "recipe": recipe.relative(a.recipe) or "", "data_seed": meta["seed"], "n_train": a.n_train,
                 "method": a.method, "steps": a.steps, "shift_cells": a.shift_cells, "anneal_steps": a.anneal_steps,
                 "anneal_from": a.anneal_from, "cosine": a.cosine, "bf16": a.bf16,
+                **({"level_target": a.level_target, "level_weight": a.level_weight} if a.level_target is not None else {}),
                 "sprite": meta["sprite"], "trained": True, "seconds": round(time.time() - t0),
                 "torch": torch.__version__, **({"onehot_form": a.onehot_form} if a.method == "onehot" else {}), **extra})
     print(f"wrote {a.out} in {time.time() - t0:.0f}s")
