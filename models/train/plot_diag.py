@@ -76,7 +76,8 @@ def main() -> int:
         step = [r["step"] for r in rows]
         ax = axes[:, col]
         ax[0].set_title(label or Path(path).stem, fontsize=9)
-        ax[0].semilogy(step, [r["loss"] for r in rows])
+        # The position loss alone where the run logged it (its "loss" includes the penalties).
+        ax[0].semilogy(step, [r.get("position_loss", r["loss"]) for r in rows])
         if sign:
             plot_sign(ax, step, rows)
             continue

@@ -176,9 +176,12 @@ def main(argv=None) -> int:
                 f, z = net.reg(gh), None
             else:
                 z, f = net.loc.logits(gh).flatten(1), net.loc(gh)
-        loss = ((f.float() - yb) ** 2).sum(dim=1).mean()
-        loss = loss + live_range_penalty(u, a.live_margin, a.live_weight)
-        return Batch(loss + level_hold_penalty(u, a.level_target, a.level_weight), g=g, logits=z, pre=u)
+        position = ((f.float() - yb) ** 2).sum(dim=1).mean()
+        loss = position + live_range_penalty(u, a.live_margin, a.live_weight)
+        # The diagnostics' "loss" includes the penalties; the position loss alone is logged
+        # beside it, so that a swing of the level is not read as the loss rising.
+        return Batch(loss + level_hold_penalty(u, a.level_target, a.level_weight), g=g, logits=z, pre=u,
+                     log={"position_loss": float(position.detach())})
 
     def progress(step: int) -> str:
         if val is None or a.rank != 0 or not (step % 500 == 0 or step == a.steps):
