@@ -162,7 +162,7 @@ def level_cap_penalty(u: torch.Tensor, cap: float | None, weight: float) -> torc
     the contrast is forming can flatten the map (seed 1 at cap 0, same record)."""
     if cap is None or weight <= 0:
         return torch.zeros(())
-    return weight * torch.relu(u.float().flatten(1).mean(dim=1) - cap).mean()
+    return weight * torch.relu(map_level(u) - cap).mean()
 
 
 def level_hold_penalty(u: torch.Tensor, target: float | None, weight: float) -> torch.Tensor:
@@ -172,10 +172,16 @@ def level_hold_penalty(u: torch.Tensor, target: float | None, weight: float) -> 
     level only beyond its margin; inside it the level still swings by a unit in ten steps, and
     a swing that flattens g leaves a learnt prior (the one-hot table) holding the softmax on one
     cell with no gradient to the trunk (docs/experiments/collapse.md, "A late collapse"). Only
-    the level is held: the cells' contrast about it is the loss's to shape."""
+    the level is held: the cells' contrast about it is the loss's to shape. It brings a swing
+    back before the prior takes the softmax; it does not stop one starting ("The level held")."""
     if target is None or weight <= 0:
         return torch.zeros(())
-    return weight * (u.float().flatten(1).mean(dim=1) - target).pow(2).mean()
+    return weight * (map_level(u) - target).pow(2).mean()
+
+
+def map_level(u: torch.Tensor) -> torch.Tensor:
+    """Each map's level [N]: the mean of its pre-tanh u over the cells, in f32."""
+    return u.float().flatten(1).mean(dim=1)
 
 
 def skewness(g: torch.Tensor, std_floor: float) -> torch.Tensor:
