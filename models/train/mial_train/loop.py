@@ -22,6 +22,8 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
+from . import checkpoint
+
 
 
 @dataclass
@@ -68,6 +70,13 @@ def add_loop_args(ap: argparse.ArgumentParser, steps: int, lr: float, clip: floa
     ap.add_argument("--lr", type=float, default=lr)
     ap.add_argument("--lr-loc", type=float, default=5e-2, help="Adam lr of the localization layer's few parameters")
     ap.add_argument("--adam-eps", type=float, default=1e-8)
+    ap.add_argument("--last-eps", type=float, metavar="EPS",
+                    help="Adam epsilon of the trunk's last 1x1 conv alone (default: --adam-eps). Why: "
+                         "Adam sizes that layer's steps by its lr whatever its gradient, and its "
+                         "weights together set the map's level, the direction the loss is blind to; an "
+                         "epsilon near its gradients' size makes small gradients take small steps")
+    ap.add_argument("--last-lr", type=float, metavar="LR",
+                    help="Adam lr of the trunk's last 1x1 conv alone (default: --lr)")
     ap.add_argument("--clip", type=float, default=clip, help="gradient-norm clip (0: off)")
     ap.add_argument("--cosine", action=argparse.BooleanOptionalAction, default=False,
                     help="decay every lr to 0 over the run on a half cosine (default: constant)")
@@ -81,6 +90,13 @@ def add_loop_args(ap: argparse.ArgumentParser, steps: int, lr: float, clip: floa
                     help="flush denormal floats to zero (on CPUs where they take the slow path, fp32 "
                          "training ran 3x slower with them)")
     ap.add_argument("--diag-every", type=int, default=10, help="steps between diagnostics lines")
+    ap.add_argument("--checkpoint", type=Path, metavar="FILE",
+                    help="save the run's whole state (weights, Adam's moments, every generator) here "
+                         "at --checkpoint-at, to --resume from it with one option changed")
+    ap.add_argument("--checkpoint-at", type=int, metavar="STEP", help="the step --checkpoint saves after")
+    ap.add_argument("--resume", type=Path, metavar="FILE",
+                    help="go on from a --checkpoint file with this run's options (the same ones "
+                         "repeat the saved run bit for bit; see mial_train/checkpoint.py)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=True,
@@ -285,18 +301,42 @@ def lr_factor(a, group: dict, step: int) -> float:
     return f * ramp(step, start, steps) if steps > 0 else f
 
 
+def split_last_conv(a, groups: list[dict], trunk: nn.Module | None) -> list[dict]:
+    """--last-eps / --last-lr: the trunk's last 1x1 conv moved into a group of its own (the
+    rest of its group's settings kept) with that epsilon and lr. Unchanged when neither is
+    given, so the groups, and the rounding of the clip's norm over them, are those of before."""
+    if (a.last_eps is None and a.last_lr is None) or trunk is None:
+        return groups
+    last = {id(p) for p in trunk.body[-2].parameters()}
+    out = []
+    for grp in groups:
+        mine = [p for p in grp["params"] if id(p) in last]
+        out.append({**grp, "params": [p for p in grp["params"] if id(p) not in last]})
+        if mine:
+            out.append({**grp, "params": mine, "eps": a.adam_eps if a.last_eps is None else a.last_eps,
+                        "lr": grp["lr"] if a.last_lr is None else a.last_lr})
+    return out
+
+
 def run(a, groups: list[dict], batch_fn: Callable[[int], Batch], *, modules, trunk: nn.Module | None,
-        tag: str, every: Callable[[int], str] | None = None) -> BestWindow | None:
-    """Train for a.steps; returns the keeper when --keep-best asked for one (restored)."""
+        tag: str, every: Callable[[int], str] | None = None,
+        generators: tuple[torch.Generator, ...] = ()) -> BestWindow | None:
+    """Train for a.steps; returns the keeper when --keep-best asked for one (restored).
+    `generators` are the trainer's own random streams, saved and restored by --checkpoint and
+    --resume with the global one."""
+    if (a.checkpoint is None) != (a.checkpoint_at is None):
+        raise SystemExit("--checkpoint FILE and --checkpoint-at STEP go together")
+    groups = split_last_conv(a, groups, trunk)
     params = [p for grp in groups for p in grp["params"]]
     opt = torch.optim.Adam(groups, eps=a.adam_eps)
+    first = 1 if a.resume is None else checkpoint.load(a.resume, modules, opt, generators) + 1
     base = [grp["lr"] for grp in groups]
     keep = BestWindow(modules) if a.keep_best else None
     diag = open(a.diag, "w") if a.diag is not None and a.rank == 0 else None
     steps = _Steps(modules, batch_fn)
     model = torch.nn.parallel.DistributedDataParallel(steps, find_unused_parameters=True) if a.world > 1 else steps
     t0 = time.time()
-    for step in range(1, a.steps + 1):
+    for step in range(first, a.steps + 1):
         for grp, lr in zip(opt.param_groups, base):
             grp["lr"] = lr * lr_factor(a, grp, step)
         loss = model(step)
@@ -319,6 +359,9 @@ def run(a, groups: list[dict], batch_fn: Callable[[int], Batch], *, modules, tru
         if a.rank == 0 and (step % 100 == 0 or step == a.steps):
             msg = f"{tag} step {step}/{a.steps} loss {b.loss.item():.5f} {time.time() - t0:.0f}s"
             print(msg + (every(step) if every else ""), flush=True)
+        if a.checkpoint is not None and step == a.checkpoint_at and a.rank == 0:
+            checkpoint.save(a.checkpoint, step, modules, opt, generators)
+            print(f"{tag} saved the state after step {step} to {a.checkpoint}", flush=True)
     if diag is not None:
         diag.close()
     if keep is not None and keep.restore():

@@ -276,7 +276,7 @@ def main(argv=None) -> int:
     held_out = load(a.val) if a.val is not None else None
     e2e = EndToEnd(a, (x, c, cls, tgt, prev, pool, meta), (trunk, loc, reg, policy), held_out)
     keep = loop.run(a, groups, e2e.batch, modules=[m for m in (trunk, loc, reg, policy) if m is not None],
-                    trunk=trunk, tag=tag, every=e2e.progress)
+                    trunk=trunk, tag=tag, every=e2e.progress, generators=(e2e.gen,))
     if a.rank != 0:
         return 0  # every rank holds the same weights; rank 0 fits the policy stage and exports
     a.score_factor_end = score_gate_report(a, loc, tag)

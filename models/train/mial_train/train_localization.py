@@ -189,7 +189,7 @@ def main(argv=None) -> int:
         return f" val-acc {accuracy(net, val[0], val[1], size) * 100:.1f}%"
 
     t0 = time.time()
-    keep = loop.run(a, groups, batch, modules=[net], trunk=net.trunk, tag=tag, every=progress)
+    keep = loop.run(a, groups, batch, modules=[net], trunk=net.trunk, tag=tag, every=progress, generators=(gen,))
     extra = {"kept_step": keep.step} if keep is not None else {}
     if a.rank != 0:
         return 0  # every rank holds the same weights; rank 0 exports them
