@@ -70,6 +70,11 @@ def add_loop_args(ap: argparse.ArgumentParser, steps: int, lr: float, clip: floa
     ap.add_argument("--lr", type=float, default=lr)
     ap.add_argument("--lr-loc", type=float, default=5e-2, help="Adam lr of the localization layer's few parameters")
     ap.add_argument("--adam-eps", type=float, default=1e-8)
+    ap.add_argument("--adam-beta2", type=float, default=0.999, metavar="B2",
+                    help="Adam's second-moment decay. Why it matters: after a quiet stretch a gradient k "
+                         "times the recent ones moves each weight by about (1 - 0.9) / sqrt(1 - B2) "
+                         "times the lr (3.2 at 0.999, 1.0 at 0.99) and keeps moving it for tens of "
+                         "steps, so one hard batch can swing the map's level (collapse.md)")
     ap.add_argument("--last-eps", type=float, metavar="EPS",
                     help="Adam epsilon of the trunk's last 1x1 conv alone (default: --adam-eps). Why: "
                          "Adam sizes that layer's steps by its lr whatever its gradient, and its "
@@ -97,6 +102,9 @@ def add_loop_args(ap: argparse.ArgumentParser, steps: int, lr: float, clip: floa
     ap.add_argument("--resume", type=Path, metavar="FILE",
                     help="go on from a --checkpoint file with this run's options (the same ones "
                          "repeat the saved run bit for bit; see mial_train/checkpoint.py)")
+    ap.add_argument("--stop-after", type=int, metavar="STEP",
+                    help="end the run after this step, its schedule still that of --steps (to follow "
+                         "a resumed run a short way; the bundle holds the weights of that step)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=True,
@@ -328,7 +336,7 @@ def run(a, groups: list[dict], batch_fn: Callable[[int], Batch], *, modules, tru
         raise SystemExit("--checkpoint FILE and --checkpoint-at STEP go together")
     groups = split_last_conv(a, groups, trunk)
     params = [p for grp in groups for p in grp["params"]]
-    opt = torch.optim.Adam(groups, eps=a.adam_eps)
+    opt = torch.optim.Adam(groups, eps=a.adam_eps, betas=(0.9, a.adam_beta2))
     first = 1 if a.resume is None else checkpoint.load(a.resume, modules, opt, generators) + 1
     base = [grp["lr"] for grp in groups]
     keep = BestWindow(modules) if a.keep_best else None
@@ -336,7 +344,7 @@ def run(a, groups: list[dict], batch_fn: Callable[[int], Batch], *, modules, tru
     steps = _Steps(modules, batch_fn)
     model = torch.nn.parallel.DistributedDataParallel(steps, find_unused_parameters=True) if a.world > 1 else steps
     t0 = time.time()
-    for step in range(first, a.steps + 1):
+    for step in range(first, (a.steps if a.stop_after is None else min(a.steps, a.stop_after)) + 1):
         for grp, lr in zip(opt.param_groups, base):
             grp["lr"] = lr * lr_factor(a, grp, step)
         loss = model(step)
