@@ -76,12 +76,12 @@ def add_loop_args(ap: argparse.ArgumentParser, steps: int, lr: float, clip: floa
                          "times the lr (3.2 at 0.999, 1.0 at 0.99) and keeps moving it for tens of "
                          "steps, so one hard batch can swing the map's level (collapse.md)")
     ap.add_argument("--last-eps", type=float, metavar="EPS",
-                    help="Adam epsilon of the trunk's last 1x1 conv alone (default: --adam-eps). Why: "
-                         "Adam sizes that layer's steps by its lr whatever its gradient, and its "
-                         "weights together set the map's level, the direction the loss is blind to; an "
-                         "epsilon near its gradients' size makes small gradients take small steps")
+                    help="Adam epsilon of the trunk's last 1x1 conv alone (default: --adam-eps): its "
+                         "weights together set the map's level. Measured from a swing's start: 1e-3 "
+                         "did not stop it, --adam-beta2 0.99 did (collapse.md)")
     ap.add_argument("--last-lr", type=float, metavar="LR",
-                    help="Adam lr of the trunk's last 1x1 conv alone (default: --lr)")
+                    help="Adam lr of the trunk's last 1x1 conv alone (default: --lr; 1e-4 did not stop "
+                         "a swing either)")
     ap.add_argument("--clip", type=float, default=clip, help="gradient-norm clip (0: off)")
     ap.add_argument("--cosine", action=argparse.BooleanOptionalAction, default=False,
                     help="decay every lr to 0 over the run on a half cosine (default: constant)")
