@@ -80,6 +80,9 @@ def add_loop_args(ap: argparse.ArgumentParser, steps: int, lr: float, clip: floa
                     help="Adam epsilon of the trunk's last 1x1 conv alone (default: --adam-eps): its "
                          "weights together set the map's level. Measured from a swing's start: 1e-3 "
                          "did not stop it, --adam-beta2 0.99 did (collapse.md)")
+    ap.add_argument("--last-beta2", type=float, metavar="B2",
+                    help="Adam's second-moment decay for the trunk's last 1x1 conv alone (default: "
+                         "--adam-beta2): the amplification where the level is set, the rest untouched")
     ap.add_argument("--last-lr", type=float, metavar="LR",
                     help="Adam lr of the trunk's last 1x1 conv alone (default: --lr; 1e-4 did not stop "
                          "a swing either)")
@@ -311,10 +314,11 @@ def lr_factor(a, group: dict, step: int) -> float:
 
 
 def split_last_conv(a, groups: list[dict], trunk: nn.Module | None) -> list[dict]:
-    """--last-eps / --last-lr: the trunk's last 1x1 conv moved into a group of its own (the
-    rest of its group's settings kept) with that epsilon and lr. Unchanged when neither is
-    given, so the groups, and the rounding of the clip's norm over them, are those of before."""
-    if (a.last_eps is None and a.last_lr is None) or trunk is None:
+    """--last-eps / --last-beta2 / --last-lr: the trunk's last 1x1 conv moved into a group of
+    its own (the rest of its group's settings kept) with that epsilon, beta2 and lr. Unchanged
+    when none is given, so the groups, and the rounding of the clip's norm over them, are
+    those of before."""
+    if (a.last_eps is None and a.last_lr is None and a.last_beta2 is None) or trunk is None:
         return groups
     last = {id(p) for p in trunk.body[-2].parameters()}
     out = []
@@ -323,7 +327,8 @@ def split_last_conv(a, groups: list[dict], trunk: nn.Module | None) -> list[dict
         out.append({**grp, "params": [p for p in grp["params"] if id(p) not in last]})
         if mine:
             out.append({**grp, "params": mine, "eps": a.adam_eps if a.last_eps is None else a.last_eps,
-                        "lr": grp["lr"] if a.last_lr is None else a.last_lr})
+                        "lr": grp["lr"] if a.last_lr is None else a.last_lr,
+                        "betas": (0.9, a.adam_beta2 if a.last_beta2 is None else a.last_beta2)})
     return out
 
 
