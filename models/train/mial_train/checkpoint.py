@@ -16,10 +16,25 @@ windows from the step it resumes at) and the options, which are the resumed run'
 """
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import torch
 from torch import nn
+
+
+def add_args(ap: argparse.ArgumentParser) -> None:
+    """--checkpoint / --checkpoint-at / --resume / --stop-after, read by `loop.run`."""
+    ap.add_argument("--checkpoint", type=Path, metavar="FILE",
+                    help="save the run's whole state (weights, Adam's moments, every generator) here "
+                         "at --checkpoint-at, to --resume from it with one option changed")
+    ap.add_argument("--checkpoint-at", type=int, metavar="STEP", help="the step --checkpoint saves after")
+    ap.add_argument("--resume", type=Path, metavar="FILE",
+                    help="go on from a --checkpoint file with this run's options (the same ones "
+                         "repeat the saved run bit for bit; see mial_train/checkpoint.py)")
+    ap.add_argument("--stop-after", type=int, metavar="STEP",
+                    help="end the run after this step, its schedule still that of --steps (to follow "
+                         "a resumed run a short way; the bundle holds the weights of that step)")
 
 
 def named_parameters(modules: list[nn.Module]) -> dict[str, nn.Parameter]:

@@ -99,16 +99,7 @@ def add_loop_args(ap: argparse.ArgumentParser, steps: int, lr: float, clip: floa
                     help="flush denormal floats to zero (on CPUs where they take the slow path, fp32 "
                          "training ran 3x slower with them)")
     ap.add_argument("--diag-every", type=int, default=10, help="steps between diagnostics lines")
-    ap.add_argument("--checkpoint", type=Path, metavar="FILE",
-                    help="save the run's whole state (weights, Adam's moments, every generator) here "
-                         "at --checkpoint-at, to --resume from it with one option changed")
-    ap.add_argument("--checkpoint-at", type=int, metavar="STEP", help="the step --checkpoint saves after")
-    ap.add_argument("--resume", type=Path, metavar="FILE",
-                    help="go on from a --checkpoint file with this run's options (the same ones "
-                         "repeat the saved run bit for bit; see mial_train/checkpoint.py)")
-    ap.add_argument("--stop-after", type=int, metavar="STEP",
-                    help="end the run after this step, its schedule still that of --steps (to follow "
-                         "a resumed run a short way; the bundle holds the weights of that step)")
+    checkpoint.add_args(ap)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=True,
