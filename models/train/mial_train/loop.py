@@ -22,7 +22,7 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
-from . import checkpoint
+from . import checkpoint, update_clip
 
 
 
@@ -100,6 +100,7 @@ def add_loop_args(ap: argparse.ArgumentParser, steps: int, lr: float, clip: floa
                          "training ran 3x slower with them)")
     ap.add_argument("--diag-every", type=int, default=10, help="steps between diagnostics lines")
     checkpoint.add_args(ap)
+    update_clip.add_args(ap)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=True,
@@ -336,6 +337,7 @@ def run(a, groups: list[dict], batch_fn: Callable[[int], Batch], *, modules, tru
     opt = torch.optim.Adam(groups, eps=a.adam_eps, betas=(0.9, a.adam_beta2))
     first = 1 if a.resume is None else checkpoint.load(a.resume, modules, opt, generators) + 1
     base = [grp["lr"] for grp in groups]
+    cap = update_clip.UpdateClip(opt, a.update_clip)
     keep = BestWindow(modules) if a.keep_best else None
     diag = open(a.diag, "w") if a.diag is not None and a.rank == 0 else None
     steps = _Steps(modules, batch_fn)
@@ -353,12 +355,16 @@ def run(a, groups: list[dict], batch_fn: Callable[[int], Batch], *, modules, tru
         if logging:
             norms = grad_norms(trunk)
         total = torch.nn.utils.clip_grad_norm_(params, a.clip if a.clip > 0 else float("inf"))
+        cap.before()
         opt.step()
+        cap.after()
         if keep is not None:
             keep.add(step, b.loss.item())
         if logging:
             line = {"step": step, "loss": b.loss.item(), "grad_total": float(total), **norms,
                     **diagnostics(b.g, b.logits, b.pre), **b.log}
+            if a.update_clip > 0:
+                line.update(update_clipped=cap.clipped, update_rms_max=cap.largest)
             diag.write(json.dumps(line) + "\n")
             diag.flush()
         if a.rank == 0 and (step % 100 == 0 or step == a.steps):
