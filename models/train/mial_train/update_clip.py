@@ -9,8 +9,9 @@ still remembers the small gradients, so a hard batch moves every weight of a ten
 once, and keeps doing so while the gradients stay above that memory; at the trunk's last 1x1
 conv that swings the whole map's level (collapse.md, "The swing's start"). RMS says how far
 this step's gradient outruns the memory (about 1 in steady state, up to 1 / sqrt(1 - beta2) =
-32 for a spike), so only those steps are slowed. Capping the step's own size at lr instead does
-not stop the swing: the steps stay ~lr for tens of steps (collapse.md).
+32 for a spike), so only those steps are slowed. Measured from a swing's start it slowed the
+kick's steps, yet the swing went on (the later gradients outrun v again); a faster v, beta2 =
+0.995, stopped it (collapse.md, "Capping Adam's step").
 """
 from __future__ import annotations
 
@@ -23,9 +24,9 @@ def add_args(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--update-clip", type=float, default=0.0, metavar="D",
                     help="StableAdamW's update clipping: each tensor's lr divided by max(1, RMS / D), "
                          "RMS the root mean square of g^2 / v_hat over it, i.e. how far this step's "
-                         "gradient outruns Adam's memory of them (0: off; 1 as in StableAdamW). Slows "
-                         "only the steps after a quiet stretch that would move all of a layer's "
-                         "weights at once (collapse.md)")
+                         "gradient outruns Adam's memory of them (0: off; 1 as in StableAdamW). It "
+                         "slowed a swing's first steps but did not stop the swing; --adam-beta2 "
+                         "0.995 did (collapse.md, \"Capping Adam's step\")")
 
 
 class UpdateClip:
