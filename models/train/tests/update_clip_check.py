@@ -89,7 +89,6 @@ def main() -> None:
         err = float(np.max(np.abs(g - w)))
         if not err < 1e-12:  # fails on NaN too
             fail(f"tensor {i}: clipped run differs from the hand-written Adam + cap by {err:.3e}")
-    before, _ = reference(p0, grads[:-1], D)
     unclipped, _ = reference(p0, grads, 0.0)
     if not float(np.max(np.abs(unclipped[0] - got[0]))) > 1e-4:
         fail("the spike's step was not slowed")
