@@ -2,7 +2,8 @@
 # The whole Table I grid: renders the data with mial, trains the six methods at each
 # training-set size, and exports one bundle per (method, N) into models/.
 #   models/train/run_table1.sh [--background] [SIZES...]        (default: 4096 32 8)
-# Each run is models/train/recipes/$RECIPE.toml (default table1) with --method and --n-train;
+# Each run is models/train/recipes/$RECIPE.toml (default table1) with --method, --n-train and
+# the cell's own options below (cell_args: the ones each committed bundle was trained with);
 # METHODS (default: all six) and JOBS (parallel runs, one thread each; default 2) narrow it.
 # Each run's collapse diagnostics go to models/train/diag/loc-METHOD-nN.jsonl.
 # Run from the repository root with the trainer's venv as $PYTHON (or python3 on PATH).
@@ -23,6 +24,24 @@ cargo build --release --quiet
 [ -f "$data/train/meta.json" ] || ./target/release/mial synth localization --split train --n 4096 --seed 1 --out "$data/train"
 [ -f "$data/val/meta.json" ] || ./target/release/mial synth localization --split test --n 512 --seed 2 --out "$data/val"
 data=$(realpath "$data")
+# What the recipe cannot say per cell: fp32 where bf16 autocast hurt or was slower, the
+# coordinate map's larger prior scale, and the longer schedules the N = 4096 cells need to
+# converge (docs/experiments/table1.md, "Every N = 4096 row to convergence").
+cell_args() {
+  local method=$1 n=$2 args=""
+  case $method in
+    coord) args="--no-bf16 --prior-scale 30" ;;
+    onehot) args="--no-bf16" ;;
+  esac
+  if [ "$n" = 4096 ]; then
+    case $method in
+      onehot) args="$args --steps 4500 --decay-last 1500" ;;
+      coord) args="$args --steps 3000 --decay-last 1000" ;;
+      fc | conv | softmax) args="--no-bf16 --steps 3000 --decay-last 1000" ;;
+    esac
+  fi
+  echo "$args"
+}
 log=models/train/table1.log
 mkdir -p models/train/diag
 : > "$log"
@@ -30,7 +49,7 @@ for n in $sizes; do
   for method in ${METHODS:-score coord onehot softmax conv fc}; do
     while [ "$(jobs -rp | wc -l)" -ge "$jobs" ]; do wait -n; done
     (cd models/train && "$py" -m mial_train.train_localization --recipe "recipes/$recipe.toml" \
-        --method "$method" --n-train "$n" --data "$data/train" --val "$data/val" \
+        --method "$method" --n-train "$n" $(cell_args "$method" "$n") --data "$data/train" --val "$data/val" \
         --diag "diag/loc-$method-n$n.jsonl" --out "../loc-$method-n$n") 2>&1 \
       | grep --line-buffered -v -i -e warning -e "^ " -e "Consider using" | tee -a "$log" &
   done
