@@ -1,6 +1,6 @@
 """Plot the collapse diagnostics of training runs (`--diag FILE.jsonl`) side by side.
 
-    python models/train/plot_diag.py [--softmax | --sign | --gate [--ramp FROM TO]] OUT.png RUN.jsonl[=LABEL] ...
+    python models/train/plot_diag.py [--softmax | --sign | --gate [--ramp FROM TO] | --head] OUT.png RUN.jsonl[=LABEL] ...
 
 One column per run: the loss, the fraction of g cells saturated at -1 and at +1 and with an
 exactly zero tanh gradient, the mean pre-tanh activation, and the total gradient norm.
@@ -14,6 +14,9 @@ pre-tanh map's spread (the batch's, and each map's over its own cells where logg
 what --score-gate reads), the score map's factor and the batch's |f - target|; a run logged
 before the factor was (no map_sd either) is drawn with the ungated warm-up given as
 `--ramp FROM TO` (dashed).
+--head plots whether the trunk learns under a regression head (Table I's FC and conv rows):
+the position loss, the pre-tanh map's spread over the cells (g's contrast, what the head can
+read), the gradient norm of the trunk's first convolution and of the whole network.
 """
 from __future__ import annotations
 
@@ -54,12 +57,19 @@ def plot_gate(ax, step, rows, ramp: tuple[int, int] | None) -> None:
     ax[3].set_xlabel("step")
 
 
+def plot_head(ax, step, rows) -> None:
+    ax[1].semilogy(step, [max(r.get("pre_std", 0), 1e-6) for r in rows])
+    ax[2].semilogy(step, [max(r.get("grad_0", 0), 1e-20) for r in rows])
+    ax[3].semilogy(step, [max(r["grad_total"], 1e-20) for r in rows])
+    ax[3].set_xlabel("step")
+
+
 def main() -> int:
     args = sys.argv[1:]
     if {"-h", "--help"} & set(args):
         print(__doc__)
         return 0
-    mode = args[0] if args and args[0] in ("--softmax", "--sign", "--gate") else ""
+    mode = args[0] if args and args[0] in ("--softmax", "--sign", "--gate", "--head") else ""
     softmax, sign, gate = mode == "--softmax", mode == "--sign", mode == "--gate"
     args = args[1:] if mode else args
     ramp = None
@@ -84,6 +94,9 @@ def main() -> int:
         if gate:
             plot_gate(ax, step, rows, ramp)
             continue
+        if mode == "--head":
+            plot_head(ax, step, rows)
+            continue
         if softmax:
             ax[1].plot(step, [r.get("entropy", 0) for r in rows])
             ax[1].set_ylim(-0.02, 1.02)
@@ -103,7 +116,9 @@ def main() -> int:
               "--softmax": ["action loss", "softmax entropy (normalised)", "|f - target| (batch)",
                             "gradient of the last 1x1 conv"],
               "--gate": ["action loss", "spread of the pre-tanh map", "score map's factor",
-                         "|f - target| (batch)"]}.get(mode)
+                         "|f - target| (batch)"],
+              "--head": ["position loss", "spread of the pre-tanh map", "gradient of the first conv",
+                         "gradient norm"]}.get(mode)
     if labels:
         for row, name in enumerate(labels):
             axes[row, 0].set_ylabel(name)

@@ -76,7 +76,7 @@ def add_loop_args(ap: argparse.ArgumentParser, steps: int, lr: float, clip: floa
                          "times the lr (3.2 at 0.999, 1.0 at 0.99) and keeps moving it for tens of "
                          "steps, so one hard batch can swing the map's level. 0.99 stopped such a swing but "
                          "collapsed a coordinate-map seed at N = 8; 0.995 stopped it at no measured cost "
-                         "(recipes/table1-held.toml; collapse.md, table1.md)")
+                         "(the Table I recipe, recipes/table1.toml; collapse.md, table1.md)")
     ap.add_argument("--last-eps", type=float, metavar="EPS",
                     help="Adam epsilon of the trunk's last 1x1 conv alone (default: --adam-eps): its "
                          "weights together set the map's level. Measured from a swing's start: 1e-3 "
