@@ -70,7 +70,7 @@ def main() -> int:
         print(__doc__)
         return 0
     mode = args[0] if args and args[0] in ("--softmax", "--sign", "--gate", "--head") else ""
-    softmax, sign, gate = mode == "--softmax", mode == "--sign", mode == "--gate"
+    softmax, sign, gate, head = (mode == m for m in ("--softmax", "--sign", "--gate", "--head"))
     args = args[1:] if mode else args
     ramp = None
     if gate and args[:1] == ["--ramp"]:
@@ -94,7 +94,7 @@ def main() -> int:
         if gate:
             plot_gate(ax, step, rows, ramp)
             continue
-        if mode == "--head":
+        if head:
             plot_head(ax, step, rows)
             continue
         if softmax:
