@@ -135,4 +135,19 @@ fn synth_command_writes_the_data_contract() {
     assert_eq!(&labels[14..16], &scene.label);
     let meta: serde_json::Value = serde_json::from_slice(&read("meta.json")).unwrap();
     assert_eq!((meta["split"].as_str(), meta["seed"].as_u64(), meta["n"].as_u64()), (Some("train"), Some(4), Some(10)));
+    // objects.npy: scene 7's sprites as placed (centres), unused rows -1, the label one of its apples.
+    let object_bytes = read("objects.npy");
+    let objects = npyz::NpyFile::new(&object_bytes[..]).unwrap();
+    assert_eq!(objects.shape(), &[10, 5, 3]);
+    let rows: Vec<f32> = objects.into_vec().unwrap();
+    let mine = &rows[7 * 15..8 * 15];
+    for (k, row) in mine.chunks_exact(3).enumerate() {
+        match scene.objects.get(k) {
+            Some(o) => assert_eq!(row, &[o.kind as f32, o.x as f32 + 6.0, o.y as f32 + 6.0], "object {k}"),
+            None => assert_eq!(row, &[-1.0, -1.0, -1.0], "unused row {k}"),
+        }
+    }
+    assert!(mine.chunks_exact(3).any(|r| r[0] == 0.0 && r[1..] == scene.label), "label is no apple's centre");
+    assert_eq!(meta["kinds"][0].as_str(), Some("apple"));
+    assert_eq!(meta["kinds"].as_array().map(Vec::len), Some(6));
 }

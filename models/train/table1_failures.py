@@ -10,14 +10,21 @@ outside reference, not mial's kernel) and counts a match as the paper does: both
 8 px of the first apple in raster order. Misses are split by the quadrant of the target and of
 the prediction; the training scenes never put an apple in the bottom-right quadrant, so a
 learnt per-cell table (one-hot) keeps its initial value there. For a one-hot bundle the table's
-value under the target and under the prediction is printed too.
+value under the target and under the prediction is printed too. Each miss is also named by the
+object it marked (the sprite whose centre lies within 8 px of the prediction on both axes, from
+`objects.npy`: another apple, a distractor by kind, or nothing), and with `--train DATA` the
+bundle's training scenes' distractors are counted by kind and by whether they lie before their
+scene's label in raster order: under a score map only those are ever pushed down by the
+position loss, since the ramp already prefers the label to everything after it.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import tempfile
 import tomllib
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -70,6 +77,37 @@ def list_misses(table: np.ndarray, target: np.ndarray, pred: np.ndarray, index: 
               f"{table[pr[i], pc[i]]:.1f}")
 
 
+def marked(objects: np.ndarray, pred: np.ndarray, label: np.ndarray, kinds: list[str]) -> Counter:
+    """For each miss, what its prediction sits on: `another apple`, a distractor's kind, or
+    `nothing` (no sprite centre within 8 px on both axes; the mass split between objects)."""
+    out: Counter = Counter()
+    for rows, p, t in zip(objects, pred, label):
+        rows = rows[rows[:, 0] >= 0]
+        near = rows[(np.abs(rows[:, 1:] - p) < 8).all(axis=1) & ~(np.abs(rows[:, 1:] - t) < 1e-3).all(axis=1)]
+        if len(near) == 0:
+            out["nothing"] += 1
+        else:
+            k = int(near[np.argmin(np.abs(near[:, 1:] - p).max(axis=1)), 0])
+            out["another apple" if k == 0 else kinds[k]] += 1
+    return out
+
+
+def train_distractors(data: Path, n: int, grid: int, size: int, kinds: list[str]) -> None:
+    """The first `n` training scenes' distractors by kind: how many, and how many lie before
+    their scene's label in raster order (the only ones the score map's position loss sees)."""
+    objects, labels = np.load(data / "objects.npy")[:n], np.load(data / "labels.npy")[:n]
+    cell = size / grid
+    rank = lambda x, y: int(y // cell) * grid + int(x // cell)  # noqa: E731
+    seen: Counter = Counter()
+    before: Counter = Counter()
+    for rows, t in zip(objects, labels):
+        for k, x, y in rows[rows[:, 0] > 0]:
+            seen[kinds[int(k)]] += 1
+            before[kinds[int(k)]] += rank(x, y) < rank(*t)
+    print(f"training scenes 0-{n - 1}: distractors (before the label in raster order) "
+          + ", ".join(f"{k} {seen[k]} ({before[k]})" for k in kinds[1:]))
+
+
 def predict(bundle: Path, images: np.ndarray) -> np.ndarray:
     """f in pixels for every image, through the bundle's two ONNX graphs."""
     vision, loc = sessions(bundle, "vision", "localize")
@@ -86,6 +124,8 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=1024)
     ap.add_argument("--seed", type=int, default=1000)
     ap.add_argument("--mial", default="./target/release/mial")
+    ap.add_argument("--train", type=Path, help="training scenes (mial synth --split train) to count the "
+                    "bundle's own training distractors in (its manifest's n_train scenes)")
     ap.add_argument("--list", action="store_true",
                     help="also print the table's row profile and every miss (target and prediction, their cells "
                          "and the table's value there)")
@@ -94,6 +134,7 @@ def main() -> None:
         subprocess.run([a.mial, "synth", "localization", "--split", "test", "--n", str(a.n),
                         "--seed", str(a.seed), "--out", tmp], check=True, capture_output=True)
         images, labels = np.load(f"{tmp}/images.npy"), np.load(f"{tmp}/labels.npy")
+        objects, meta = np.load(f"{tmp}/objects.npy"), json.loads(Path(f"{tmp}/meta.json").read_text())
     size = images.shape[1]
     pred = predict(a.bundle, images)
     miss = ~(np.abs(pred - labels) < 8).all(axis=1)
@@ -105,7 +146,12 @@ def main() -> None:
     for q, name in enumerate(QUADRANTS):
         sel = qt == q
         print(f"| {name} | {sel.sum()} | {(miss & sel).sum()} | {(miss & sel & (qp == 3)).sum()} |")
+    kinds = meta["kinds"]
+    print("misses by what they marked: " + ", ".join(
+        f"{k} {v}" for k, v in marked(objects[miss], pred[miss], labels[miss], kinds).most_common()))
     manifest = tomllib.loads((a.bundle / "manifest.toml").read_text())
+    if a.train is not None:
+        train_distractors(a.train, int(manifest.get("source", {}).get("n_train", 8)), meta["grid"], size, kinds)
     loc = manifest["localization"]
     if "table" in loc:
         h, w = loc["height"], loc["width"]

@@ -19,6 +19,9 @@ const DISTRACTORS: [&[u8]; 5] = [
     include_bytes!("emoji/1f36a.png"),
 ];
 
+/// The sprites' names by kind (0 the apple, then `DISTRACTORS` in order), for `meta.json`.
+pub const KIND_NAMES: [&str; 6] = ["apple", "banana", "grapes", "lemon", "carrot", "cookie"];
+
 /// Which of the paper's two distributions a scene is drawn from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Split {

@@ -21,6 +21,7 @@ from torch import nn
 
 from . import loop, recipe
 from .augment import shift_by_cells
+from .paste import paste_apples
 from .bundle import write_bundle
 from .loop import Batch, add_live_range_args, add_loop_args, level_hold_penalty, live_range_penalty
 from .model import Localizer, Regression, Trunk, Vision, exported_layer
@@ -112,6 +113,16 @@ def parser() -> argparse.ArgumentParser:
                          "cells each way, its label with it (0: off). Exact: every other apple is later in "
                          "raster order than the labelled one, which is kept whole in view")
     ap.add_argument("--shift-prob", type=float, default=0.5, help="fraction of a batch --shift-cells moves")
+    ap.add_argument("--decoy-prob", type=float, default=0.0,
+                    help="augment (beyond the paper): the fraction of a batch given a decoy, the labelled apple "
+                         "with its hue turned by --decoy-hue degrees, pasted on blank table earlier in raster "
+                         "order (not an apple: the label stays). Why: eight scenes show four of the five "
+                         "distractors, and a fit that keys on the apple's shape marks the fifth (0: off)")
+    ap.add_argument("--decoy-hue", type=float, nargs=2, default=(60.0, 300.0), metavar=("FROM", "TO"),
+                    help="the decoy's hue turn, drawn uniformly in degrees")
+    ap.add_argument("--copy-prob", type=float, default=0.0,
+                    help="augment (beyond the paper): the fraction of a batch given a copy of the labelled apple "
+                         "on blank table earlier in raster order; the label moves to the copy (0: off)")
     loop.add_anneal_args(ap, "Why: while the softmax is soft every cell carries mass, so the loss on f "
                          "reaches cells no training target falls in (the one-hot table's unseen quadrant); "
                          "once sharp those cells get no gradient. Measured on one-hot: not kept (table1.md)")
@@ -160,6 +171,9 @@ def main(argv=None) -> int:
         n = min(a.batch, len(x))
         idx = torch.arange(n) if a.fixed_batch else torch.randint(0, len(x), (n,), generator=gen)
         xb, yb = x[idx], y[idx]
+        if a.decoy_prob > 0 or a.copy_prob > 0:
+            xb, yb = paste_apples(xb, yb, meta["sprite"], size // meta["grid"], gen, a.decoy_prob, a.copy_prob,
+                                  tuple(a.decoy_hue))
         if a.shift_cells > 0:
             xb, yb, _ = shift_by_cells(xb, yb, a.shift_cells, size // meta["grid"], gen, a.shift_prob,
                                        margin_px=meta["sprite"] // 2)
@@ -211,6 +225,8 @@ def main(argv=None) -> int:
         source={"command": recipe.command("mial_train.train_localization", argv or sys.argv[1:]),
                 "recipe": recipe.relative(a.recipe) or "", "data_seed": meta["seed"], "n_train": a.n_train,
                 "method": a.method, "steps": a.steps, "shift_cells": a.shift_cells, "anneal_steps": a.anneal_steps,
+                **({"decoy_prob": a.decoy_prob, "decoy_hue": list(a.decoy_hue)} if a.decoy_prob > 0 else {}),
+                **({"copy_prob": a.copy_prob} if a.copy_prob > 0 else {}),
                 "anneal_from": a.anneal_from, "cosine": a.cosine, "bf16": a.bf16,
                 **({"level_target": a.level_target, "level_weight": a.level_weight} if a.level_target is not None else {}),
                 "sprite": meta["sprite"], "trained": True, "seconds": round(time.time() - t0),
