@@ -5,7 +5,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use mial::bundle::Bundle;
-use mial::clock::FastClock;
+use mial::clock::MockClock;
 use mial::engine::Engine;
 use mial::localize::Kernel;
 use mial::pipeline::{self, EngineBrain, LoopConfig};
@@ -29,36 +29,54 @@ fn kernel() -> Kernel {
     Kernel::detect().unwrap()
 }
 
+/// The swap's mechanism, not its speed (that is `benches/pipeline.rs`'s): a bundle prepared on
+/// another thread while the loop runs is taken in between two ticks, no tick lost and none
+/// late. The mock clock moves only when the loop waits for its next tick, so a loaded machine
+/// cannot make a tick late; the loader sends only when the loop is at tick 20, and the loop
+/// waits there (status is called after every tick) until it has, so the swap lands mid-run
+/// however fast or slow preparing is.
 #[test]
-fn a_swap_under_the_running_loop_misses_no_deadline() {
+fn a_bundle_prepared_while_the_loop_runs_is_swapped_in_between_ticks() {
     let view = View::default();
     let world = World::new([220.0, 0.0, 60.0], layout(4, 2, 1, &view)).shared();
     let (mut arm, peer) = SimArm::Magician.spawn(world.clone(), None, 200 * MS).unwrap();
     let first = EngineBrain::new(Engine::new(Bundle::open(model("parity-score")).unwrap(), kernel(), Sampling::Greedy))
         .unwrap();
     let (tx, rx) = crossbeam_channel::bounded(1);
-    // Prepared on another thread while the loop runs, as the watcher does.
+    let (go_tx, go_rx) = crossbeam_channel::bounded::<()>(1);
+    let (sent_tx, sent_rx) = crossbeam_channel::bounded::<()>(1);
+    // Prepared on another thread while the loop runs, as the watcher does, and sent once the
+    // loop is at tick 20.
     let loader = std::thread::spawn(move || {
-        std::thread::sleep(50 * MS);
         let p = prepare(&model("parity-one-hot"), &contract(), kernel(), Instant::now()).unwrap();
+        go_rx.recv().unwrap();
         tx.send(p).unwrap();
+        sent_tx.send(()).unwrap();
     });
     let limits = Limits { min: [150.0, -75.0, 5.0], max: [290.0, 75.0, 120.0], step_mm: [10.0; 3], reach_mm: 320.0 };
     let cfg = LoopConfig::builder(200 * MS, limits).max_consecutive_errors(3).ticks(Some(80)).warmup_ticks(2).build();
     let camera = SimCamera::new(world, view, 48, 32);
+    let mut generation_at_handover = None;
     let (stats, result) = pipeline::run(
         &cfg,
-        Arc::new(FastClock::new()),
+        Arc::new(MockClock::new()),
         Box::new(camera),
         Box::new(first),
         rx,
         &mut *arm,
         &AtomicBool::new(false),
-        &mut |_| {},
+        &mut |st| {
+            if st.counters.ticks == 20 {
+                generation_at_handover = Some(st.generation);
+                go_tx.send(()).unwrap();
+                sent_rx.recv().unwrap();
+            }
+        },
     );
     result.unwrap();
     loader.join().unwrap();
     peer.stop().unwrap();
+    assert_eq!(generation_at_handover, Some(0), "the first model ran the first 20 ticks");
     assert_eq!(
         (stats.counters.ticks, stats.counters.misses, stats.counters.swaps, stats.generation),
         (80, 0, 1, 1),

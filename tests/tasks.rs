@@ -9,7 +9,7 @@ use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use mial::cli::record::{self, RecordOptions};
 use mial::cli::rollout::{self, RolloutOptions};
 use mial::cli::teleop::{command, Command, TeleopBrain};
-use mial::clock::FastClock;
+use mial::clock::MockClock;
 use mial::config::Profile;
 use mial::localize::Order;
 use mial::robot::Gripper;
@@ -156,7 +156,7 @@ fn the_expert_does_every_task_through_the_loop_and_the_serial_link() {
             let out = episode::run(
                 &profile,
                 &spec,
-                Arc::new(FastClock::new()),
+                Arc::new(MockClock::new()),
                 |world, target| Box::new(ExpertBrain { task, world, target, step_mm, descend_within_mm }),
                 &never,
             )
@@ -542,7 +542,7 @@ fn the_expert_does_every_task_on_the_simulated_motomini_over_hses() {
         let out = episode::run(
             &profile,
             &spec,
-            Arc::new(FastClock::new()),
+            Arc::new(MockClock::new()),
             |world, target| {
                 Box::new(ExpertBrain { task, world, target, step_mm, descend_within_mm: task.default_descent_mm() })
             },
