@@ -29,9 +29,9 @@ fn kernel() -> Kernel {
     Kernel::detect().unwrap()
 }
 
-/// The swap's mechanism, not its speed (that is `benches/pipeline.rs`'s): a bundle prepared on
-/// another thread while the loop runs is taken in between two ticks, no tick lost and none
-/// late. The mock clock moves only when the loop waits for its next tick, so a loaded machine
+/// The swap's mechanism, not its speed (`mial run --watch`'s summary reports the longest swap on
+/// the real clock): a bundle prepared on another thread while the loop runs is taken in between
+/// two ticks, no tick lost and none late. The mock clock moves only when the loop waits for its next tick, so a loaded machine
 /// cannot make a tick late; the loader sends only when the loop is at tick 20, and the loop
 /// waits there (status is called after every tick) until it has, so the swap lands mid-run
 /// however fast or slow preparing is.

@@ -1,5 +1,5 @@
 """Copies of the labelled apple pasted into its own scene, the label kept exact (Table I,
-beyond the paper; docs/experiments/table1.md, "Eight scenes and an object they never show").
+beyond the paper; docs/experiments/table1.md, "Eight scenes and the objects they never show").
 
 With eight training scenes the learner sees four of the test split's five distractors; the
 fifth (the cookie) is round like the apple, and a fit that keyed on the shape marks it. Two
@@ -35,9 +35,7 @@ def blank_boxes(img: torch.Tensor, sprite: int, tol: float = 0.02) -> torch.Tens
     holds only the background (the top-left corner's colour). `img` is [3, H, W] in [-1, 1]."""
     bg = ((img - img[:, :1, :1]).abs() <= tol).all(0).float()
     bg = F.pad(bg, (1, 1, 1, 1), value=0.0)
-    k = sprite + 2
-    full = F.avg_pool2d(bg[None, None], k, stride=1)[0, 0] >= 1.0 - 1e-6
-    return full
+    return F.avg_pool2d(bg[None, None], sprite + 2, stride=1)[0, 0] >= 1.0 - 1e-6
 
 
 def _earlier_spots(free: torch.Tensor, label_px: torch.Tensor, sprite: int, cell_px: int, grid: int):
