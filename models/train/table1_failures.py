@@ -96,14 +96,18 @@ def train_distractors(data: Path, n: int, grid: int, size: int, kinds: list[str]
     """The first `n` training scenes' distractors by kind: how many, and how many lie before
     their scene's label in raster order (the only ones the score map's position loss sees)."""
     objects, labels = np.load(data / "objects.npy")[:n], np.load(data / "labels.npy")[:n]
-    cell = size / grid
-    rank = lambda x, y: int(y // cell) * grid + int(x // cell)  # noqa: E731
+
+    def rank(xy: np.ndarray) -> np.ndarray:
+        row, col = cell_rc(xy, size, grid, grid)
+        return row * grid + col
+
     seen: Counter = Counter()
     before: Counter = Counter()
     for rows, t in zip(objects, labels):
-        for k, x, y in rows[rows[:, 0] > 0]:
+        rows = rows[rows[:, 0] > 0]
+        for k, r in zip(rows[:, 0], rank(rows[:, 1:]) < rank(t[None])[0]):
             seen[kinds[int(k)]] += 1
-            before[kinds[int(k)]] += rank(x, y) < rank(*t)
+            before[kinds[int(k)]] += bool(r)
     print(f"training scenes 0-{n - 1}: distractors (before the label in raster order) "
           + ", ".join(f"{k} {seen[k]} ({before[k]})" for k in kinds[1:]))
 

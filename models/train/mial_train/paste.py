@@ -38,16 +38,21 @@ def blank_boxes(img: torch.Tensor, sprite: int, tol: float = 0.02) -> torch.Tens
     return F.avg_pool2d(bg[None, None], sprite + 2, stride=1)[0, 0] >= 1.0 - 1e-6
 
 
-def _earlier_spots(free: torch.Tensor, label_px: torch.Tensor, sprite: int, cell_px: int, grid: int):
-    """Top-left corners among `free` whose sprite centre lies in a cell strictly before the
-    label's in raster order (row-major over the grid)."""
-    ys, xs = torch.nonzero(free, as_tuple=True)
+def _spot(img: torch.Tensor, label_px: torch.Tensor, pick: torch.Tensor, sprite: int, cell_px: int,
+          grid: int) -> tuple[int, int] | None:
+    """The top-left corner, drawn by `pick` in [0, 1), of a blank sprite box of `img` whose centre
+    lies in a cell strictly before the label's in raster order (row-major over the grid); None
+    if there is none."""
+    ys, xs = torch.nonzero(blank_boxes(img, sprite), as_tuple=True)
     half = sprite / 2
     cell = lambda px: torch.clamp((px / cell_px).long(), 0, grid - 1)  # noqa: E731
     rank = cell(ys.float() + half) * grid + cell(xs.float() + half)
-    lr = int(cell(label_px[1:2])[0] * grid + cell(label_px[0:1])[0])
-    keep = rank < lr
-    return xs[keep], ys[keep]
+    keep = rank < int(cell(label_px[1:2])[0] * grid + cell(label_px[0:1])[0])
+    xs, ys = xs[keep], ys[keep]
+    if len(xs) == 0:
+        return None
+    k = min(int(pick * len(xs)), len(xs) - 1)
+    return int(xs[k]), int(ys[k])
 
 
 def paste_apples(x, tgt, sprite: int, cell_px: int, gen, decoy_prob: float, copy_prob: float,
@@ -64,25 +69,20 @@ def paste_apples(x, tgt, sprite: int, cell_px: int, gen, decoy_prob: float, copy
     picks = torch.rand(n, 2, generator=gen)
     out, lab = x.clone(), tgt.clone()
     half = sprite // 2
+    scale = torch.tensor([w, h], dtype=tgt.dtype)
     for i in torch.nonzero(decoy | copy).flatten().tolist():
-        c = torch.round(tgt[i] * torch.tensor([w, h], dtype=tgt.dtype)).long()
+        c = torch.round(tgt[i] * scale).long()
         x0, y0 = int(c[0]) - half, int(c[1]) - half
         if x0 < 0 or y0 < 0 or x0 + sprite > w or y0 + sprite > h:
             continue
         patch = x[i, :, y0:y0 + sprite, x0:x0 + sprite]
-        for j, (on, make) in enumerate(((decoy[i], "decoy"), (copy[i], "copy"))):
-            if not on:
-                continue
-            xs, ys = _earlier_spots(blank_boxes(out[i], sprite), lab[i] * w, sprite, cell_px, grid)
-            if len(xs) == 0:
-                continue
-            k = min(int(picks[i, j] * len(xs)), len(xs) - 1)
-            px, py = int(xs[k]), int(ys[k])
-            if make == "decoy":
-                rot = hue_matrix(float(hues[i])).to(x.dtype)
-                piece = torch.clamp(torch.einsum("ij,jhw->ihw", rot, patch), -1.0, 1.0)
-            else:
-                piece = patch
-                lab[i] = torch.tensor([px + half, py + half], dtype=tgt.dtype) / torch.tensor([w, h], dtype=tgt.dtype)
-            out[i, :, py:py + sprite, px:px + sprite] = piece
+        if decoy[i] and (spot := _spot(out[i], lab[i] * w, picks[i, 0], sprite, cell_px, grid)):
+            px, py = spot
+            rot = hue_matrix(float(hues[i])).to(x.dtype)
+            piece = torch.einsum("ij,jhw->ihw", rot, patch)
+            out[i, :, py:py + sprite, px:px + sprite] = torch.clamp(piece, -1.0, 1.0)
+        if copy[i] and (spot := _spot(out[i], lab[i] * w, picks[i, 1], sprite, cell_px, grid)):
+            px, py = spot
+            out[i, :, py:py + sprite, px:px + sprite] = patch
+            lab[i] = torch.tensor([px + half, py + half], dtype=tgt.dtype) / scale
     return out, lab

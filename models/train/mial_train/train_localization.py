@@ -21,10 +21,10 @@ from torch import nn
 
 from . import loop, recipe
 from .augment import shift_by_cells
-from .paste import paste_apples
 from .bundle import write_bundle
 from .loop import Batch, add_live_range_args, add_loop_args, level_hold_penalty, live_range_penalty
 from .model import Localizer, Regression, Trunk, Vision, exported_layer
+from .paste import paste_apples
 
 MEAN, STD = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
 PRIORS = {"softmax": "none", "onehot": "one-hot", "coord": "coord", "score": "score"}
