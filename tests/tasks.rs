@@ -14,21 +14,41 @@ use mial::config::Profile;
 use mial::localize::Order;
 use mial::robot::Gripper;
 use mial::sim::arms::SimArm;
+use mial::sim::camera::SimCamera;
 use mial::sim::episode::{self, EpisodeSpec, ExpertBrain};
 use mial::sim::spread::spread_seeds;
-use mial::sim::task::{cell, target_index, Task, REACH_DESCEND_MM};
+use mial::sim::task::{target_index, Raster, Task, REACH_DESCEND_MM, TASK_VIEW};
 use mial::sim::{Object, ObjectKind, World};
 
 const GRID: (usize, usize) = (24, 24);
+const RASTER: Raster = Raster { camera: (96, 96), grid: GRID };
 
 fn apple(x: f32, y: f32) -> Object {
     Object { kind: ObjectKind::Target, x, y, held: false }
 }
 
-/// The raster rule written out on its own (the task view's 370 mm square, far edge at the
-/// top, 24 x 24 cells): the apple whose centre's cell comes first, row by row.
-fn first_apple_by_centre_cell(layout: &[Object]) -> usize {
-    let cell = |o: &Object| (((370.0 - o.x) / 370.0 * 24.0) as usize, ((185.0 - o.y) / 370.0 * 24.0) as usize);
+/// The raster rule read off the camera's own pixels, apart from the naming code: each apple
+/// drawn alone, the box of pixels it changes placed against the same box of an apple drawn at
+/// a known place, so the 8 px square the sprite was blitted into; its centre's cell on the 4 px
+/// grid of the 96 x 96 image (cells half open: a centre on a boundary is in the cell it opens);
+/// the first apple in (row, column) order of those cells.
+fn first_apple_in_the_image(layout: &[Object]) -> usize {
+    let changed = |o: Object| -> (usize, usize) {
+        let world = Arc::new(std::sync::Mutex::new(World::new([2000.0, 0.0, 60.0], vec![o])));
+        let mut rgb = vec![0u8; 96 * 96 * 3];
+        SimCamera::new(world, TASK_VIEW, 96, 96).render(&mut rgb);
+        let ink: Vec<usize> = (0..96 * 96).filter(|&p| rgb[p * 3..p * 3 + 3] != [255, 255, 255]).collect();
+        assert!(!ink.is_empty(), "{o:?} drawn");
+        (ink.iter().map(|p| p / 96).min().unwrap(), ink.iter().map(|p| p % 96).min().unwrap())
+    };
+    // Pixel (50, 50) of the table: the square's corner at (46, 46), its centre at (50, 50).
+    let (x, y) = TASK_VIEW.to_table(50.0 / 96.0, 50.0 / 96.0);
+    let known = changed(apple(x, y));
+    let cell = |o: &Object| {
+        let (top, left) = changed(*o);
+        let centre = |ink: usize, ink0: usize| 50 + ink - ink0;
+        (centre(top, known.0) / 4, centre(left, known.1) / 4)
+    };
     (0..layout.len()).filter(|&i| layout[i].kind == ObjectKind::Target).min_by_key(|&i| cell(&layout[i])).unwrap()
 }
 
@@ -40,19 +60,45 @@ fn profile() -> Profile {
 fn the_target_is_the_first_apple_in_the_named_order_on_the_feature_grid() {
     // Independent of the scoring code: sort the apples' (row, column) cells by hand.
     for seed in 0..40 {
-        let objects = Task::Reach.layout(seed, GRID, Order::Raster);
+        let objects = Task::Reach.layout(seed, RASTER, Order::Raster);
         let apples: Vec<usize> = (0..objects.len()).filter(|&i| objects[i].kind == ObjectKind::Target).collect();
         assert!((2..=3).contains(&apples.len()), "several instances of the object of interest");
-        let cells: Vec<(usize, usize)> = apples.iter().map(|&i| cell(objects[i].x, objects[i].y, GRID)).collect();
+        let cells: Vec<(usize, usize)> = apples.iter().map(|&i| RASTER.cell(objects[i].x, objects[i].y)).collect();
         let by = |key: &dyn Fn((usize, usize)) -> (usize, usize)| {
             apples[(0..apples.len()).min_by_key(|&k| key(cells[k])).unwrap()]
         };
-        assert_eq!(target_index(&objects, GRID, Order::Raster), by(&|(r, c)| (r, c)));
-        assert_eq!(target_index(&objects, GRID, Order::ColumnMajor), by(&|(r, c)| (c, r)));
+        assert_eq!(target_index(&objects, RASTER, Order::Raster), by(&|(r, c)| (r, c)));
+        assert_eq!(target_index(&objects, RASTER, Order::ColumnMajor), by(&|(r, c)| (c, r)));
         // Raster order is "farthest from the base first" for this camera.
-        let t = objects[target_index(&objects, GRID, Order::Raster)];
-        assert!(apples.iter().all(|&i| cell(objects[i].x, 0.0, GRID).0 >= cell(t.x, 0.0, GRID).0));
+        let t = objects[target_index(&objects, RASTER, Order::Raster)];
+        assert!(apples.iter().all(|&i| RASTER.cell(objects[i].x, 0.0).0 >= RASTER.cell(t.x, 0.0).0));
     }
+}
+
+#[test]
+fn the_target_is_the_apple_the_image_shows_first_not_the_one_its_unseen_fraction_of_a_pixel_names() {
+    // Each task's layouts against the rule read off the rendered pixels. The sprite is drawn on
+    // whole pixels, up to half a pixel from the apple's centre; by that centre, which the image
+    // cannot show, a few layouts in a hundred name an apple the image shows second.
+    let mut unseen = 0;
+    for task in [Task::Reach, Task::Push, Task::PickPlace] {
+        for seed in 0..600 {
+            let objects = task.layout(seed, RASTER, Order::Raster);
+            assert_eq!(
+                target_index(&objects, RASTER, Order::Raster),
+                first_apple_in_the_image(&objects),
+                "{task:?} {seed}"
+            );
+            let by_centre = |o: &Object| {
+                let (u, v) = TASK_VIEW.to_pixel(o.x, o.y, 1, 1);
+                ((v * 24.0) as usize, (u * 24.0) as usize)
+            };
+            let first = (0..objects.len()).filter(|&i| objects[i].kind == ObjectKind::Target);
+            unseen +=
+                (first.min_by_key(|&i| by_centre(&objects[i])).unwrap() != first_apple_in_the_image(&objects)) as usize;
+        }
+    }
+    assert!(unseen >= 10, "the test meets layouts the two rules name differently ({unseen} of 1800)");
 }
 
 #[test]
@@ -165,8 +211,12 @@ fn the_expert_does_every_task_through_the_loop_and_the_serial_link() {
             assert_eq!(out.shortfall_mm, 0.0, "{task:?} seed {seed}");
             assert_eq!((out.misses, out.outside_box), (0, 0), "{task:?} seed {seed}");
             assert_eq!(out.engaged, Some(out.target), "{task:?} seed {seed}: went for the named instance");
-            assert_eq!(out.layout, task.layout(seed, GRID, Order::Raster), "{task:?} seed {seed}: reports its layout");
-            assert_eq!(out.target, first_apple_by_centre_cell(&out.layout), "{task:?} seed {seed}: {:?}", out.layout);
+            assert_eq!(
+                out.layout,
+                task.layout(seed, RASTER, Order::Raster),
+                "{task:?} seed {seed}: reports its layout"
+            );
+            assert_eq!(out.target, first_apple_in_the_image(&out.layout), "{task:?} seed {seed}: {:?}", out.layout);
             assert!(out.ticks < task.max_ticks() / 2 + 10, "{task:?}: {} ticks", out.ticks);
         }
     }
@@ -239,7 +289,7 @@ fn a_spread_recording_takes_the_layouts_whose_targets_lie_apart_and_keeps_to_the
     let r = record::run(&opts, &mut Vec::new(), &mial::progress::Progress::hidden(), &quit).unwrap();
     assert_eq!(r.episodes, 2);
     let seeds: Vec<u64> = r.outcomes.iter().map(|o| o.seed).collect();
-    assert_eq!(seeds, spread_seeds(Task::Reach, 0, 40, 2, (24, 24), Order::Raster)[..]);
+    assert_eq!(seeds, spread_seeds(Task::Reach, 0, 40, 2, RASTER, Order::Raster)[..]);
     // What the episodes show: the second target, as the recorder wrote it (unit image
     // coordinates), is farther from the first than any consecutive layout's from layout 0.
     let first_target = |ep: &str| -> Vec<f32> {
@@ -248,11 +298,10 @@ fn a_spread_recording_takes_the_layouts_whose_targets_lie_apart_and_keeps_to_the
     };
     let (a, b) = (first_target("ep-000"), first_target("ep-001"));
     let apart = (a[0] - b[0]).hypot(a[1] - b[1]);
-    let grid = (24, 24);
     let consecutive_max = (1..40)
         .map(|s| {
-            let o = Task::Reach.layout(s, grid, Order::Raster);
-            let t = o[target_index(&o, grid, Order::Raster)];
+            let o = Task::Reach.layout(s, RASTER, Order::Raster);
+            let t = o[target_index(&o, RASTER, Order::Raster)];
             let (u, v) = mial::sim::task::TASK_VIEW.to_pixel(t.x, t.y, 1, 1);
             (u - a[0]).hypot(v - a[1])
         })

@@ -1,6 +1,7 @@
 """Which apple a score-map bundle's softmax picks on each recorded episode's first frame, before
-the arm has moved or covered anything, against the apple the task names (its centre's feature
-cell first in raster order, sim::task::target_index). The pick is the apple nearest the most
+the arm has moved or covered anything, against the apple the task names (the apple whose
+centre, as the camera draws it, lies in the first feature cell in raster order,
+sim::task::target_index). The pick is the apple nearest the most
 probable cell of the bundle's logits (weight * g + score_weight * S, the manifest's). Variants
 of g test what would make the pick follow the centres instead of where an apple's pixels begin:
 `--soften K` reads g as tanh(u / K), u the trunk's map before its tanh (K = 1 is the bundle), and

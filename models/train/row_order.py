@@ -1,9 +1,10 @@
 """Which order a policy's choices follow: for each `mial eval rollout --json` file, how many
-episodes' engaged instance the task's own rule explains (the apple whose centre's feature
-cell comes first in raster order, `sim::task::target_index`) against a footprint rule (the
-apple whose centre moved up and left by R cells falls in the first cell: R = 0 is the task's
-rule; R near the apple's radius, 1 cell at 96 px, is where its pixels first meet the raster
-scan). Needs the outcomes' `layout` (mial eval rollout writes it).
+episodes' engaged instance the task's own rule explains (the apple whose centre, as the
+camera draws it, lies in the first feature cell in raster order, `sim::task::target_index`)
+against a footprint rule (the apple whose drawn centre moved up and left by R cells falls in
+the first cell: R = 0 is the task's rule; R near the apple's radius, 1 cell at 96 px, is where
+its pixels first meet the raster scan). Needs the outcomes' `layout` (mial eval rollout
+writes it).
 
     python models/train/row_order.py EVAL.json [EVAL.json ...] [--grid 24] [--list]
 """
@@ -12,6 +13,7 @@ import json
 import math
 
 VIEW_MM, Y_LEFT_MM = 370.0, 185.0  # src/sim/task.rs TASK_VIEW: x 0..370 (far edge at the top), y 185..-185
+OBJECT_MM, PX_PER_CELL = 30.0, 4  # TASK_VIEW.object_mm; the Fig. 2 trunk quarters the image
 
 
 def cell_f(o: dict, grid: int) -> tuple[float, float]:
@@ -19,11 +21,23 @@ def cell_f(o: dict, grid: int) -> tuple[float, float]:
     return (VIEW_MM - o["x"]) / VIEW_MM * grid, (Y_LEFT_MM - o["y"]) / VIEW_MM * grid
 
 
+def drawn_cell_f(o: dict, grid: int) -> tuple[float, float]:
+    """Fractional (row, column) of the centre the camera draws the object with: its sprite's
+    corner rounded to whole pixels, half away from zero (sim/camera.rs View::drawn_centre)."""
+    side = max(math.floor(OBJECT_MM / VIEW_MM * grid * PX_PER_CELL + 0.5), 2)
+    half = side / 2
+
+    def drawn(t: float) -> float:
+        p = t * PX_PER_CELL - half
+        return (math.copysign(math.floor(abs(p) + 0.5), p) + half) / PX_PER_CELL
+    return tuple(drawn(t) for t in cell_f(o, grid))
+
+
 def first(layout: list, r: float, grid: int) -> int:
     apples = [i for i, o in enumerate(layout) if o["kind"] == "target"]
 
     def key(i):
-        row, col = cell_f(layout[i], grid)
+        row, col = drawn_cell_f(layout[i], grid)
         return math.floor(row - r), math.floor(col - r)
     return min(apples, key=key)
 

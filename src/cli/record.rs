@@ -317,7 +317,8 @@ fn layout_seeds(opts: &RecordOptions, grid: (usize, usize)) -> Vec<u64> {
         Some(pool) => {
             let order = EpisodeSpec::new(opts.task, opts.seed, opts.camera, grid).order;
             // A prefix of the spread order, so an --append run sees the same first seeds.
-            crate::sim::spread::spread_seeds(opts.task, opts.seed, pool, tries as usize, grid, order)
+            let raster = crate::sim::task::Raster { camera: opts.camera, grid };
+            crate::sim::spread::spread_seeds(opts.task, opts.seed, pool, tries as usize, raster, order)
         }
     }
 }

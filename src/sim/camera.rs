@@ -42,6 +42,23 @@ impl View {
         (col, row)
     }
 
+    /// Side of an object's sprite in an image `h` rows high, px (the object's size on the table
+    /// at the image's scale, at least 2).
+    pub fn sprite_side(&self, h: usize) -> u32 {
+        (self.object_mm / (self.x_near - self.x_far).abs() * h as f32).round().max(2.0) as u32
+    }
+
+    /// Pixel (column, row) of the centre a `w × h` image draws an object at (x, y) with: the
+    /// sprite is placed on whole pixels (its corner rounded), so this is up to half a pixel
+    /// from [`View::to_pixel`]'s point. It is what the image shows, and so what a task names
+    /// its target by (a centre a fraction of a pixel above a cell boundary, drawn below it, is
+    /// in the lower cell for anyone who reads the image).
+    pub fn drawn_centre(&self, x: f32, y: f32, w: usize, h: usize) -> (f32, f32) {
+        let (c, r) = self.to_pixel(x, y, w, h);
+        let half = self.sprite_side(h) as f32 / 2.0;
+        ((c - half).round() + half, (r - half).round() + half)
+    }
+
     /// Table point (x, y) of unit image coordinates (u right, v down), the convention of f.
     pub fn to_table(&self, u: f32, v: f32) -> (f32, f32) {
         (self.x_far + v * (self.x_near - self.x_far), self.y_left + u * (self.y_right - self.y_left))
@@ -66,8 +83,7 @@ const TIP_SUCKING: [u8; 3] = [30, 90, 200];
 impl SimCamera {
     /// A `width × height` camera over `view` of `world`.
     pub fn new(world: SharedWorld, view: View, width: usize, height: usize) -> SimCamera {
-        let side = (view.object_mm / (view.x_near - view.x_far).abs() * height as f32).round().max(2.0) as u32;
-        SimCamera { world, view, width, height, sprites: crate::synth::sprites(side), seq: 0 }
+        SimCamera { world, view, width, height, sprites: crate::synth::sprites(view.sprite_side(height)), seq: 0 }
     }
 
     /// The patch of table seen.
@@ -87,9 +103,10 @@ impl SimCamera {
                 ObjectKind::Target => &self.sprites[0],
                 ObjectKind::Distractor(k) => &self.sprites[(k as usize).clamp(1, self.sprites.len() - 1)],
             };
-            let (c, r) = self.view.to_pixel(o.x, o.y, w, h);
+            // Placed where `drawn_centre` says, the point the task names its target by.
+            let (c, r) = self.view.drawn_centre(o.x, o.y, w, h);
             let half = sprite.width() as f32 / 2.0;
-            blit(rgb, w, h, sprite, (c - half).round() as i64, (r - half).round() as i64);
+            blit(rgb, w, h, sprite, (c - half) as i64, (r - half) as i64);
         }
         // The tip: a disc that grows with height, as a down-looking camera sees it.
         let [x, y, z] = world.tip;

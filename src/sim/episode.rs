@@ -16,7 +16,7 @@ use crate::pipeline::{self, Brain, Decision, LoopConfig, Stats};
 use crate::robot::Gripper;
 use crate::sim::arms::{SimArm, SimPeer};
 use crate::sim::camera::SimCamera;
-use crate::sim::task::{target_index, Task, HOME, TASK_VIEW};
+use crate::sim::task::{target_index, Raster, Task, HOME, TASK_VIEW};
 use crate::sim::{Object, SharedWorld, World};
 
 /// Why an episode could not run (its outcome, failed or not, is an [`EpisodeOutcome`]).
@@ -72,6 +72,11 @@ impl EpisodeSpec {
             counts: None,
         }
     }
+
+    /// The camera image and grid that name the target.
+    pub fn raster(&self) -> Raster {
+        Raster { camera: self.camera, grid: self.grid }
+    }
 }
 
 /// How it went.
@@ -110,8 +115,8 @@ pub struct EpisodeOutcome {
 
 /// The layout and target of `spec`.
 pub fn setup(spec: &EpisodeSpec) -> (Vec<Object>, usize) {
-    let objects = spec.task.layout(spec.seed, spec.grid, spec.order);
-    let target = target_index(&objects, spec.grid, spec.order);
+    let objects = spec.task.layout(spec.seed, spec.raster(), spec.order);
+    let target = target_index(&objects, spec.raster(), spec.order);
     (objects, target)
 }
 
@@ -183,7 +188,7 @@ pub fn run(
         outside_box: peer_stats.outside_box,
         target,
         engaged: spec.task.engaged(&w, &objects, first_engaged),
-        rivals_within_a_row: crate::sim::task::rivals_within_a_row(&objects, target, spec.grid),
+        rivals_within_a_row: crate::sim::task::rivals_within_a_row(&objects, target, spec.raster()),
         shortfall_mm: spec.task.shortfall_mm(&w, &objects, target),
         error: result.err().map(|e| e.to_string()),
         median_vision_ms: stats.histogram(pipeline::Stage::Vision).quantile(0.5).as_secs_f64() * 1e3,

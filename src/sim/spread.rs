@@ -11,7 +11,7 @@
 //! sideways: fifteen from a pool of 1000 reach y −127 … 127 mm against −98 … 130 for layouts
 //! 0–14, but x only down to 157 mm against 165.
 
-use super::task::{target_index, Task};
+use super::task::{target_index, Raster, Task};
 use crate::localize::Order;
 
 /// The first `count` seeds of `first .. first + pool` in spread order: the first is `first`;
@@ -20,11 +20,11 @@ use crate::localize::Order;
 /// arguments and never repeats a seed, so a recorder that skips a failed layout takes the
 /// next-farthest one; `count >= pool` gives the whole pool. Costs `count × pool` distances,
 /// which is why it stops at `count` rather than ordering a pool of 100 000 completely.
-pub fn spread_seeds(task: Task, first: u64, pool: u64, count: usize, grid: (usize, usize), order: Order) -> Vec<u64> {
+pub fn spread_seeds(task: Task, first: u64, pool: u64, count: usize, raster: Raster, order: Order) -> Vec<u64> {
     let targets: Vec<(u64, [f32; 2])> = (first..first.saturating_add(pool))
         .map(|seed| {
-            let objects = task.layout(seed, grid, order);
-            let t = objects[target_index(&objects, grid, order)];
+            let objects = task.layout(seed, raster, order);
+            let t = objects[target_index(&objects, raster, order)];
             (seed, [t.x, t.y])
         })
         .collect();
@@ -49,11 +49,11 @@ pub fn spread_seeds(task: Task, first: u64, pool: u64, count: usize, grid: (usiz
 mod tests {
     use super::*;
 
-    const GRID: (usize, usize) = (24, 24);
+    const RASTER: Raster = Raster { camera: (96, 96), grid: (24, 24) };
 
     fn target(seed: u64) -> [f32; 2] {
-        let objects = Task::Reach.layout(seed, GRID, Order::Raster);
-        let t = objects[target_index(&objects, GRID, Order::Raster)];
+        let objects = Task::Reach.layout(seed, RASTER, Order::Raster);
+        let t = objects[target_index(&objects, RASTER, Order::Raster)];
         [t.x, t.y]
     }
 
@@ -80,22 +80,22 @@ mod tests {
 
     #[test]
     fn a_spread_is_a_permutation_of_the_pool_starting_at_its_first_seed_and_stops_at_count() {
-        let s = spread_seeds(Task::Reach, 100, 60, 60, GRID, Order::Raster);
+        let s = spread_seeds(Task::Reach, 100, 60, 60, RASTER, Order::Raster);
         assert_eq!(s[0], 100);
         let mut sorted = s.clone();
         sorted.sort_unstable();
         assert_eq!(sorted, (100..160).collect::<Vec<_>>());
-        assert_eq!(s, spread_seeds(Task::Reach, 100, 60, 60, GRID, Order::Raster), "deterministic");
+        assert_eq!(s, spread_seeds(Task::Reach, 100, 60, 60, RASTER, Order::Raster), "deterministic");
         // Stopping early gives the same first seeds: what --append relies on.
-        assert_eq!(spread_seeds(Task::Reach, 100, 60, 7, GRID, Order::Raster), s[..7]);
-        assert_eq!(spread_seeds(Task::Reach, 100, 60, 500, GRID, Order::Raster), s, "count beyond the pool");
-        assert!(spread_seeds(Task::Reach, 0, 0, 5, GRID, Order::Raster).is_empty());
+        assert_eq!(spread_seeds(Task::Reach, 100, 60, 7, RASTER, Order::Raster), s[..7]);
+        assert_eq!(spread_seeds(Task::Reach, 100, 60, 500, RASTER, Order::Raster), s, "count beyond the pool");
+        assert!(spread_seeds(Task::Reach, 0, 0, 5, RASTER, Order::Raster).is_empty());
     }
 
     #[test]
     fn fifteen_spread_layouts_cover_more_of_the_table_than_consecutive_ones() {
         let consecutive: Vec<u64> = (0..15).collect();
-        let spread = &spread_seeds(Task::Reach, 0, 500, 15, GRID, Order::Raster)[..];
+        let spread = &spread_seeds(Task::Reach, 0, 500, 15, RASTER, Order::Raster)[..];
         assert_eq!(spread.len(), 15);
         // Consecutive layouts' targets keep away from each other only by chance; spread ones
         // by construction. On this table the spread goes mostly sideways (y), and only a few
@@ -117,7 +117,7 @@ mod tests {
 
     #[test]
     fn each_next_layout_is_the_one_farthest_from_those_before() {
-        let s = spread_seeds(Task::Reach, 0, 80, 80, GRID, Order::Raster);
+        let s = spread_seeds(Task::Reach, 0, 80, 80, RASTER, Order::Raster);
         let p: Vec<[f32; 2]> = s.iter().map(|&seed| target(seed)).collect();
         let gap = |k: usize, chosen: usize| {
             p[..chosen].iter().map(|q| (p[k][0] - q[0]).hypot(p[k][1] - q[1])).fold(f32::INFINITY, f32::min)

@@ -98,7 +98,7 @@ impl Task {
 
     /// A random layout for episode `seed`: two or three targets, one or two distractors,
     /// placed so that the expert can finish the task on the target the order picks.
-    pub fn layout(self, seed: u64, grid: (usize, usize), order: Order) -> Vec<Object> {
+    pub fn layout(self, seed: u64, raster: Raster, order: Order) -> Vec<Object> {
         let mut rng = fastrand::Rng::with_seed(seed ^ 0x7a5c_0000 ^ (self as u64) << 40);
         loop {
             let targets = rng.usize(2..=3);
@@ -114,7 +114,8 @@ impl Task {
                     objects.push(Object { kind, x, y, held: false });
                 }
             }
-            if objects.len() == targets + distractors && self.feasible(&objects, target_index(&objects, grid, order)) {
+            if objects.len() == targets + distractors && self.feasible(&objects, target_index(&objects, raster, order))
+            {
                 return objects;
             }
         }
@@ -290,18 +291,37 @@ impl Task {
     }
 }
 
-/// The cell (row, column) of table point (x, y) on a `grid` (rows, columns) over [`TASK_VIEW`].
-pub fn cell(x: f32, y: f32, grid: (usize, usize)) -> (usize, usize) {
-    let (u, v) = TASK_VIEW.to_pixel(x, y, 1, 1);
-    let clamp = |t: f32, n: usize| ((t * n as f32).floor().max(0.0) as usize).min(n - 1);
-    (clamp(v, grid.0), clamp(u, grid.1))
+/// What names a task's target: the image the task camera draws over [`TASK_VIEW`] and the
+/// feature grid the preference order is defined on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Raster {
+    /// Camera size, pixels (width, height).
+    pub camera: (usize, usize),
+    /// Feature grid (rows, columns).
+    pub grid: (usize, usize),
+}
+
+impl Raster {
+    /// The cell (row, column) of the grid that holds the centre the camera draws an object at
+    /// table point (x, y) with ([`View::drawn_centre`]): by the image, not by the fraction of
+    /// a pixel the image cannot show, so the instance named is the one the image shows first.
+    /// Cells are half open, as everywhere: a centre drawn on a boundary is in the later cell,
+    /// so an apple's cell is one row and one column past the first cell its square covers.
+    pub fn cell(self, x: f32, y: f32) -> (usize, usize) {
+        let (w, h) = self.camera;
+        let (c, r) = TASK_VIEW.drawn_centre(x, y, w, h);
+        // Multiplied before dividing: whole pixels times whole cells divide exactly, so a
+        // centre drawn on a boundary lands in the cell it opens.
+        let cell = |t: f32, n: usize, px: usize| ((t * n as f32 / px as f32).floor().max(0.0) as usize).min(n - 1);
+        (cell(r, self.grid.0, h), cell(c, self.grid.1, w))
+    }
 }
 
 /// How many other instances of the target's kind lie within one feature-map row of it (cell
 /// rows differing by at most 1): the layouts where raster order turns on a row boundary, so a
 /// keypoint off by one row picks another instance.
-pub fn rivals_within_a_row(objects: &[Object], target: usize, grid: (usize, usize)) -> usize {
-    let row = |o: &Object| cell(o.x, o.y, grid).0;
+pub fn rivals_within_a_row(objects: &[Object], target: usize, raster: Raster) -> usize {
+    let row = |o: &Object| raster.cell(o.x, o.y).0;
     let t = &objects[target];
     (0..objects.len())
         .filter(|&i| i != target && objects[i].kind == t.kind && row(&objects[i]).abs_diff(row(t)) <= 1)
@@ -309,11 +329,12 @@ pub fn rivals_within_a_row(objects: &[Object], target: usize, grid: (usize, usiz
 }
 
 /// The target instance the preference `order` picks: the first in that order of cells on the
-/// feature grid (docs/bundles.md: raster order is defined on the feature-map grid).
-pub fn target_index(objects: &[Object], grid: (usize, usize), order: Order) -> usize {
+/// feature grid (docs/bundles.md: raster order is defined on the feature-map grid), each
+/// instance in the cell of its centre as the camera draws it.
+pub fn target_index(objects: &[Object], raster: Raster, order: Order) -> usize {
     let score = |o: &Object| {
-        let (i, j) = cell(o.x, o.y, grid);
-        order.score(i, j, grid.0, grid.1)
+        let (i, j) = raster.cell(o.x, o.y);
+        order.score(i, j, raster.grid.0, raster.grid.1)
     };
     (0..objects.len())
         .filter(|&i| objects[i].kind == ObjectKind::Target)
@@ -325,26 +346,48 @@ pub fn target_index(objects: &[Object], grid: (usize, usize), order: Order) -> u
 mod tests {
     use super::*;
 
-    /// An object of `kind` at the centre of map cell (row, col) of `grid`, placed through the
-    /// camera's own inverse mapping.
-    fn at(row: usize, col: usize, grid: (usize, usize), kind: ObjectKind) -> Object {
-        let (u, v) = ((col as f32 + 0.5) / grid.1 as f32, (row as f32 + 0.5) / grid.0 as f32);
-        let (x, y) = TASK_VIEW.to_table(u, v);
+    const RASTER: Raster = Raster { camera: (96, 96), grid: (24, 24) };
+
+    /// An object of `kind` at pixel (column, row) of the 96 × 96 task image, placed through
+    /// the camera's own inverse mapping.
+    fn at_pixel(col: f32, row: f32, kind: ObjectKind) -> Object {
+        let (x, y) = TASK_VIEW.to_table(col / 96.0, row / 96.0);
         Object { kind, x, y, held: false }
+    }
+
+    /// An object of `kind` at the centre of map cell (row, col) of the 24 × 24 grid.
+    fn at(row: usize, col: usize, kind: ObjectKind) -> Object {
+        at_pixel(col as f32 * 4.0 + 2.0, row as f32 * 4.0 + 2.0, kind)
     }
 
     #[test]
     fn rivals_are_the_same_kind_within_one_map_row_of_the_target() {
-        let grid = (24, 24);
         let objects = [
-            at(10, 3, grid, ObjectKind::Target),
-            at(11, 20, grid, ObjectKind::Target),       // one row below: a rival
-            at(9, 12, grid, ObjectKind::Target),        // one row above: a rival
-            at(12, 3, grid, ObjectKind::Target),        // two rows below: not
-            at(10, 6, grid, ObjectKind::Distractor(1)), // same row, another kind: not
+            at(10, 3, ObjectKind::Target),
+            at(11, 20, ObjectKind::Target),       // one row below: a rival
+            at(9, 12, ObjectKind::Target),        // one row above: a rival
+            at(12, 3, ObjectKind::Target),        // two rows below: not
+            at(10, 6, ObjectKind::Distractor(1)), // same row, another kind: not
         ];
-        assert_eq!(cell(objects[1].x, objects[1].y, grid), (11, 20));
-        assert_eq!(rivals_within_a_row(&objects, 0, grid), 2);
-        assert_eq!(rivals_within_a_row(&objects, 3, grid), 1);
+        assert_eq!(RASTER.cell(objects[1].x, objects[1].y), (11, 20));
+        assert_eq!(rivals_within_a_row(&objects, 0, RASTER), 2);
+        assert_eq!(rivals_within_a_row(&objects, 3, RASTER), 1);
+    }
+
+    #[test]
+    fn an_apple_drawn_below_a_row_boundary_is_named_by_the_row_it_is_drawn_in() {
+        // Apple 0's centre lies 0.3 px above the boundary between rows 9 and 10 (pixel row 40);
+        // its 8 px sprite's corner rounds from 35.7 to 36, so the image shows it centred on 40,
+        // in row 10, the row of apple 1, which lies to its left: the image shows apple 1 first.
+        let objects = [at_pixel(60.0, 39.7, ObjectKind::Target), at_pixel(20.0, 41.9, ObjectKind::Target)];
+        assert_eq!(TASK_VIEW.sprite_side(96), 8);
+        let (c, r) = TASK_VIEW.drawn_centre(objects[0].x, objects[0].y, 96, 96);
+        assert!((r - 40.0).abs() < 1e-4 && (c - 60.0).abs() < 1e-4, "drawn at ({c}, {r})");
+        assert_eq!(RASTER.cell(objects[0].x, objects[0].y), (10, 15));
+        assert_eq!(RASTER.cell(objects[1].x, objects[1].y), (10, 5));
+        assert_eq!(target_index(&objects, RASTER, Order::Raster), 1);
+        // By the fraction of a pixel the image does not show, apple 0 would come first.
+        let (_, v) = TASK_VIEW.to_pixel(objects[0].x, objects[0].y, 1, 1);
+        assert_eq!((v * 24.0).floor(), 9.0);
     }
 }
