@@ -17,6 +17,9 @@ def check(a, meta: dict, loc, h: int, w: int) -> None:
     localizer, None for FC; h x w: the demonstrations' frames)."""
     if a.sharpen != 1.0 and (a.vision_from is None or loc is None or not a.sharpen > 0):
         sys.exit(f"--sharpen {a.sharpen}: a positive factor, and only with --vision-from of a score-map bundle")
+    if tuple(a.input_shift) != (0, 0) and (a.vision_from is None or a.steps != 0 or max(map(abs, a.input_shift)) > 3):
+        sys.exit(f"--input-shift {a.input_shift[0]} {a.input_shift[1]}: only with --vision-from and --steps 0 (a trained "
+                 f"network's calibration), each at most 3 px (less than a feature cell)")
     if (a.policy_lower_stop is not None or a.policy_lower_climb) and (
             meta.get("task") != "reach" or a.policy_steps == 0 or a.policy_also is not None
             or not FLOOR_MM <= (a.policy_lower_stop or FLOOR_MM) <= 100.0):
@@ -277,6 +280,16 @@ def add_localizer_args(g) -> None:
                          "stage on five networks: K = 3 gives 69.0 / 73.5 %% greedy / drawn against 66.0 / 68.0; "
                          "with --policy-input axes-displacement, K = 5 (reach's recipe) 94.45 %% mean drawn over "
                          "policy seeds 0-4 against 93.15 %% at 3 (docs/experiments/table2.md)")
+    g.add_argument("--input-shift", type=int, nargs=2, default=[0, 0], metavar=("DOWN", "RIGHT"),
+                    help="with --vision-from and --steps 0: move the image DOWN and RIGHT pixels (negative: up, "
+                         "left; edges repeated) before the loaded trunk, inside the exported vision.onnx, and fit "
+                         "the policy stage on the f it gives (beyond the paper; 0 0: as loaded). Where an "
+                         "apple's drawn centre lies on a cell boundary the task names it by the later cell, and the "
+                         "reach network's first picks follow the earlier one more often (1217 against 1201 of 1240); "
+                         "a pixel down moves those apples off the boundary. Measured on reach, 1 -1: "
+                         "the named apple chosen on 97.25-98.5 %% of validation layouts against 96.5-97.25 %%, "
+                         "success 96.5 %% mean over policy seeds 0-4 against 96.35 %%; not in any recipe "
+                         "(docs/experiments/table2.md, \"The target the image shows\")")
     g.add_argument("--refine", type=int, default=0, metavar="R",
                     help="export f refined to the centroid of a second softmax over g alone in the (2R+1)^2 cells "
                          "around f's cell, and fit the policy stage on it (beyond the paper; 0: off). The score "

@@ -36,14 +36,28 @@ class Trunk(nn.Module):
             nn.Dropout(dropout),
             nn.Conv2d(128, channels, 1), nn.Tanh(),
         )
+        # (down, right) pixels the image is moved by before the convolutions, edges repeated
+        # (--input-shift; part of the exported graph, not of the weights).
+        self.shift = (0, 0)
+
+    def shifted(self, x: torch.Tensor) -> torch.Tensor:
+        """x moved `self.shift` pixels down and right, the uncovered rows and columns repeating
+        the edge (an ONNX Pad in edge mode and a Slice), the same size."""
+        dy, dx = self.shift
+        if dy == 0 and dx == 0:
+            return x
+        h, w = x.shape[-2:]
+        p = F.pad(x, (max(dx, 0), max(-dx, 0), max(dy, 0), max(-dy, 0)), mode="replicate")
+        y0, x0 = max(-dy, 0), max(-dx, 0)
+        return p[..., y0:y0 + h, x0:x0 + w]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.body(x)
+        return self.body(self.shifted(x))
 
     def features(self, x: torch.Tensor, tanh_fp32: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
         """(u, g): the last 1x1 conv's output before the tanh, and g. With `tanh_fp32` the 1x1
         conv and the tanh run in f32 even under an autocast (the same function as `forward`)."""
-        h = self.body[:-2](x)
+        h = self.body[:-2](self.shifted(x))
         if tanh_fp32:
             with torch.autocast(x.device.type, enabled=False):
                 u = self.body[-2](h.float())

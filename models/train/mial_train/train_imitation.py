@@ -103,6 +103,7 @@ def start_vision(a, trunk, loc) -> None:
         return
     a.vision_from = recipe.in_repository(a.vision_from)  # resolved once: loaded and recorded
     read_trunk(trunk, loc, a.vision_from)
+    trunk.shift = tuple(a.input_shift)
     if a.sharpen != 1.0:
         with torch.no_grad():  # both terms of the logits: the order's margins grow with g's contrast
             loc.conv.weight.mul_(a.sharpen)
@@ -324,6 +325,7 @@ def export(a, argv, vision, loc, policy, data, held_out, fs, prev, kept_step, t0
                 **({"level_cap": a.level_cap, "level_weight": a.level_weight} if a.level_cap is not None else {}),
                 "vision_from": recipe.relative(a.vision_from), **({"policy_from": recipe.relative(a.policy_from)} if a.policy_from else {}),
                 **({"policy_also": recipe.relative(a.policy_also)} if a.policy_also else {}), **({"sharpen": a.sharpen} if a.sharpen != 1.0 else {}),
+                **({"input_shift": list(a.input_shift)} if tuple(a.input_shift) != (0, 0) else {}),
                 **({"refine": a.refine, "refine_weight": a.refine_weight} if a.refine > 0 else {}),
                 **({"refine_centre": a.refine_centre} if a.refine > 0 and a.refine_centre != "f" else {}),
                 **({"track_weight": a.track_weight, "track_sigma": a.track_sigma, "track_in_fit": a.track_in_fit}
