@@ -315,10 +315,9 @@ fn layout_seeds(opts: &RecordOptions, grid: (usize, usize)) -> Vec<u64> {
     match opts.spread {
         None => (opts.seed..opts.seed.saturating_add(tries)).collect(),
         Some(pool) => {
-            let order = EpisodeSpec::new(opts.task, opts.seed, opts.camera, grid).order;
+            let spec = EpisodeSpec::new(opts.task, opts.seed, opts.camera, grid);
             // A prefix of the spread order, so an --append run sees the same first seeds.
-            let raster = crate::sim::task::Raster { camera: opts.camera, grid };
-            crate::sim::spread::spread_seeds(opts.task, opts.seed, pool, tries as usize, raster, order)
+            crate::sim::spread::spread_seeds(opts.task, opts.seed, pool, tries as usize, spec.raster(), spec.order)
         }
     }
 }
