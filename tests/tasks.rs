@@ -84,18 +84,14 @@ fn the_target_is_the_apple_the_image_shows_first_not_the_one_its_unseen_fraction
     for task in [Task::Reach, Task::Push, Task::PickPlace] {
         for seed in 0..600 {
             let objects = task.layout(seed, RASTER, Order::Raster);
-            assert_eq!(
-                target_index(&objects, RASTER, Order::Raster),
-                first_apple_in_the_image(&objects),
-                "{task:?} {seed}"
-            );
+            let shown_first = first_apple_in_the_image(&objects);
+            assert_eq!(target_index(&objects, RASTER, Order::Raster), shown_first, "{task:?} {seed}");
             let by_centre = |o: &Object| {
                 let (u, v) = TASK_VIEW.to_pixel(o.x, o.y, 1, 1);
                 ((v * 24.0) as usize, (u * 24.0) as usize)
             };
             let first = (0..objects.len()).filter(|&i| objects[i].kind == ObjectKind::Target);
-            unseen +=
-                (first.min_by_key(|&i| by_centre(&objects[i])).unwrap() != first_apple_in_the_image(&objects)) as usize;
+            unseen += (first.min_by_key(|&i| by_centre(&objects[i])).unwrap() != shown_first) as usize;
         }
     }
     assert!(unseen >= 10, "the test meets layouts the two rules name differently ({unseen} of 1800)");
