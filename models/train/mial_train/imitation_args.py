@@ -197,7 +197,7 @@ def add_policy_args(g) -> None:
                     help="decay --lr-policy to 0 on a half cosine over --policy-steps (default: constant). "
                          "Measured, in no recipe: pick-and-place policy seeds 0-3 on 200 validation layouts "
                          "63.5 / 81 / 78.5 / 53.5 %% against 76 / 82 / 84 / 64 %% constant (table2.md)")
-    g.add_argument("--policy-input", choices=["absolute", "relative", "displacement", "axes", "axes-displacement"],
+    g.add_argument("--policy-input", choices=["absolute", "relative", "displacement", "axes", "axes-displacement", "axes-carry"],
                    default="absolute",
                     help="what the policy's first layer sees beside the state: f (absolute, the paper), f "
                          "minus the image point below the tip (relative, beyond the paper; needs the camera's "
@@ -207,7 +207,10 @@ def add_policy_args(g) -> None:
                          "network from its own table axis alone, as the expert moves (axes, beyond the paper; push's "
                          "recipe, table2.md \"Each axis its own head\"), or that with dx and dy reading only "
                          "their own axis's displacement and the gripper (axes-displacement, beyond the paper; "
-                         "reach's recipe, table2.md \"Each lateral head on its displacement alone\"). "
+                         "reach's recipe, table2.md \"Each lateral head on its displacement alone\"), or that "
+                         "while the gripper is open and the tip's own coordinate and height while it is closed "
+                         "(axes-carry, beyond the paper; pick-and-place's recipe, table2.md \"Each phase its own "
+                         "rule\"). "
                          "Same bundle contract")
     g.add_argument("--policy-shift", type=float, default=0.0, metavar="MM",
                     help="--policy-steps sees each frame with the table moved by up to MM (needs the "

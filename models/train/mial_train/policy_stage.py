@@ -149,6 +149,25 @@ class AxesDisplacementPolicy(AxesPolicy):
         return torch.cat([d[:, 1 - axis:2 - axis], s[:, 3:4]], dim=1)
 
 
+
+class AxesCarryPolicy(AxesPolicy):
+    """`--policy-input axes-carry` (beyond the paper): the lateral heads of `axes-displacement`
+    while the gripper is open, and while it is closed each reads its own axis's tip coordinate
+    and the tip's height instead. Why: pick-and-place's expert has two rules
+    (sim::task::Task::expert): open, each axis steps by the sign of its displacement to the
+    apple, as reach's; closed, it climbs to the travel height and carries along y to the drop
+    line, a place on the table, not a displacement. `axes-displacement` cannot see where the
+    drop line is, `axes` ties the approach to where it was demonstrated; here each phase reads
+    what its rule needs and nothing else. Same bundle contract (the gate is inside policy.onnx)."""
+
+    lateral_width = 4
+
+    def lateral_input(self, d, s, axis: int):
+        # The gripper as the contract gives it (0 open, 1 closed), undoing the standardisation.
+        closed = (s[:, 3:4] * self.c_std[3] + self.c_mean[3] >= 0.5).to(s.dtype)
+        return torch.cat([d[:, 1 - axis:2 - axis] * (1 - closed), s[:, axis:axis + 1] * closed,
+                          s[:, 2:3] * closed, s[:, 3:4]], dim=1)
+
 # The largest offset across the image (unit image coordinates) `--policy-mirror` accepts: the
 # mirror flips f's offset, so mirrored frames mark the apple twice as far from where the plain
 # ones do; at 0.04 that is 30 mm, beyond the 2 cm reach asks for.
@@ -224,7 +243,7 @@ def new_policy(a, mean, std, meta) -> NormalisedPolicy:
         if "view_mm" not in meta:
             sys.exit(f"--policy-input {a.policy_input}: {a.data} has no camera calibration (meta.json view_mm)")
         kind = {"relative": RelativePolicy, "displacement": DisplacementPolicy, "axes": AxesPolicy,
-                "axes-displacement": AxesDisplacementPolicy}[a.policy_input]
+                "axes-displacement": AxesDisplacementPolicy, "axes-carry": AxesCarryPolicy}[a.policy_input]
         return kind(mean, std, meta["view_mm"], a.policy_width)
     return NormalisedPolicy(mean, std, a.policy_width)
 

@@ -38,6 +38,10 @@
 - `AxesDisplacementPolicy`: moving the tip and the target together on both axes, or lowering
   the tip, leaves the dx and dy heads' logits as they were and changes dz's; moving the target
   along x alone changes dx's and not dy's, along y the other way round; it exports so too.
+- `AxesCarryPolicy`: with the gripper open its dx and dy heads are `AxesDisplacementPolicy`'s
+  (the table moved or the tip lowered leaves them, each axis's target moves its own head only);
+  closed, moving the target leaves them, moving the tip along y changes dy's and not dx's,
+  along x the other way round, and lowering it changes both; it exports so too.
 
 Exits non-zero naming the first mismatch.
 """
@@ -52,7 +56,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from mial_train.augment import lower_tip, mirror_scene, reverse_x  # noqa: E402
 from mial_train.bundle import export_onnx  # noqa: E402
 from mial_train.model import PAPER_WIDTHS, GatedPolicy  # noqa: E402
-from mial_train.policy_stage import AxesDisplacementPolicy, AxesPolicy, DisplacementPolicy, RelativePolicy, approach_offset  # noqa: E402
+from mial_train.policy_stage import AxesCarryPolicy, AxesDisplacementPolicy, AxesPolicy, DisplacementPolicy, RelativePolicy, approach_offset  # noqa: E402
 
 VIEW = {"x_near": 0.0, "x_far": 370.0, "y_left": 185.0, "y_right": -185.0}  # sim/task.rs TASK_VIEW
 STEP_MM = 10.0
@@ -350,6 +354,42 @@ def check_axes_displacement(tx, ty, px, py, prev) -> int:
     return exports_as_computed("AxesDisplacementPolicy", policy, tx, ty, px, py, prev)
 
 
+def check_axes_carry(tx, ty, px, py, prev) -> int:
+    """`AxesCarryPolicy` (module docstring): open, each lateral head reads its own displacement
+    alone; closed, its own tip coordinate and the height, and nothing of f."""
+    torch.manual_seed(6)
+    policy = AxesCarryPolicy(torch.tensor([22.0, 0.0, 4.0, 0.3]), torch.tensor([4.0, 8.0, 2.0, 0.5]), VIEW)
+    shift, d = torch.rand(len(tx)) * 80 - 40, torch.rand(len(tx)) * 40 + 5
+
+    def logits(grip, target=(0.0, 0.0), tip=(0.0, 0.0), z=6.0):
+        f = torch.stack(pixel(tx + target[0], ty + target[1]), dim=1)
+        c = torch.stack([(px + tip[0]) / 10, (py + tip[1]) / 10, torch.full_like(px, z), torch.full_like(px, grip)],
+                        dim=1)
+        with torch.no_grad():
+            return policy(f, c, prev)
+
+    dx, dy, both = slice(0, 3), slice(3, 6), slice(0, 6)
+    # (gripper, case, logits moved, head that must stay, head that must change or None)
+    cases = [(0.0, "the table moved", logits(0.0, (shift, shift), (shift, shift)), both, None),
+             (0.0, "the tip lowered", logits(0.0, z=2.0), both, None),
+             (0.0, "the target along x", logits(0.0, (d, 0.0)), dy, dx),
+             (0.0, "the target along y", logits(0.0, (0.0, d)), dx, dy),
+             (1.0, "the target moved", logits(1.0, (shift, d)), both, None),
+             (1.0, "the tip along y", logits(1.0, tip=(0.0, d)), dx, dy),
+             (1.0, "the tip along x", logits(1.0, tip=(d, 0.0)), dy, dx),
+             (1.0, "the tip lowered", logits(1.0, z=2.0), None, both)]
+    for grip, name, moved, still, changes in cases:
+        base = logits(grip)
+        kept = 0.0 if still is None else float((moved[:, still] - base[:, still]).abs().max())
+        changed = 1.0 if changes is None else float((moved[:, changes] - base[:, changes]).abs().max())
+        if not (kept <= 1e-5 and changed > 1e-3):  # NaN fails too
+            state = "closed" if grip else "open"
+            print(f"FAIL AxesCarryPolicy, gripper {state}: {name} changes the head that must stay by {kept:.2e}, "
+                  f"the one that must change by {changed:.2e}")
+            return 1
+    return exports_as_computed("AxesCarryPolicy", policy, tx, ty, px, py, prev)
+
+
 def main() -> int:
     g = torch.Generator().manual_seed(0)
     n = 512
@@ -390,13 +430,14 @@ def main() -> int:
         print(f"FAIL RelativePolicy: the point below the tip is off by {float((tip - want).abs().max()):.2e}")
         return 1
     if (check_displacement(tx, ty, px, py, prev) or check_width(f, c, prev) or check_axes(tx, ty, px, py, prev)
-            or check_axes_displacement(tx, ty, px, py, prev)):
+            or check_axes_displacement(tx, ty, px, py, prev) or check_axes_carry(tx, ty, px, py, prev)):
         return 1
     print("ok: mirror_scene is the mirrored table, reverse_x the target reflected about the tip (its frame choices, "
           "appended or in place); approach_offset reads the planted offset; GatedPolicy's gate is the placement's; RelativePolicy's tip point is the camera's; "
           "DisplacementPolicy moves with the table while open; other policy widths export as PyTorch computes them; "
           "AxesPolicy's dx and dy are each blind to the other axis and export as PyTorch computes them; "
           "AxesDisplacementPolicy's to the tip's place and height and to the other axis, and export so too; "
+          "AxesCarryPolicy's so while open and to f while closed, reading the tip there; "
           "lower_tip labels as the expert at the new height")
     return 0
 
