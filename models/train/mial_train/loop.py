@@ -256,6 +256,9 @@ def init_distributed(a) -> None:
     batch B takes the steps one process takes at batch B."""
     a.world = int(os.environ.get("WORLD_SIZE", "1"))
     a.rank = int(os.environ.get("RANK", "0"))
+    if a.device.startswith("cuda") and not torch.cuda.is_available():
+        raise SystemExit(f"--device {a.device}: this PyTorch sees no CUDA GPU (torch.cuda.is_available() is "
+                         "False); train with --device cpu, or install a CUDA build of PyTorch on a machine with one")
     if a.world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if a.device.startswith("cuda") else "gloo")
         if a.device.startswith("cuda"):
