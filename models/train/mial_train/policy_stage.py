@@ -149,7 +149,6 @@ class AxesDisplacementPolicy(AxesPolicy):
         return torch.cat([d[:, 1 - axis:2 - axis], s[:, 3:4]], dim=1)
 
 
-
 class AxesCarryPolicy(AxesPolicy):
     """`--policy-input axes-carry` (beyond the paper): the lateral heads of `axes-displacement`
     while the gripper is open, and while it is closed each reads its own axis's tip coordinate
@@ -167,6 +166,7 @@ class AxesCarryPolicy(AxesPolicy):
         closed = (s[:, 3:4] * self.c_std[3] + self.c_mean[3] >= 0.5).to(s.dtype)
         return torch.cat([d[:, 1 - axis:2 - axis] * (1 - closed), s[:, axis:axis + 1] * closed,
                           s[:, 2:3] * closed, s[:, 3:4]], dim=1)
+
 
 # The largest offset across the image (unit image coordinates) `--policy-mirror` accepts: the
 # mirror flips f's offset, so mirrored frames mark the apple twice as far from where the plain
