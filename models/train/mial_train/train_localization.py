@@ -63,6 +63,17 @@ class Net(nn.Module):
         return self.reg(g) if self.loc is None else self.loc(g)
 
 
+def batch_indices(n_set: int, batch: int, gen: torch.Generator, fixed: bool = False,
+                  whole_small: bool = False) -> torch.Tensor:
+    """The scenes of one step: min(batch, n_set) of them drawn with replacement, or the first
+    that many without drawing (`fixed`, or `whole_small` when the set is smaller than the
+    batch: then every scene once). Nothing drawn leaves `gen` where it was."""
+    n = min(batch, n_set)
+    if fixed or (whole_small and n_set < batch):
+        return torch.arange(n)
+    return torch.randint(0, n_set, (n,), generator=gen)
+
+
 def load(data: Path, n: int | None = None):
     recipe.require_files(data, ("images.npy", "labels.npy", "meta.json"), "`mial synth localization`")
     images = np.load(data / "images.npy", mmap_mode="r")
@@ -128,6 +139,14 @@ def parser() -> argparse.ArgumentParser:
                          "once sharp those cells get no gradient. Measured on one-hot: not kept (table1.md)")
     ap.add_argument("--fixed-batch", action=argparse.BooleanOptionalAction, default=False,
                     help="train every step on the same first --batch scenes (no sampling; ablation of batch composition)")
+    ap.add_argument("--whole-small-set", action=argparse.BooleanOptionalAction, default=False,
+                    help="when the training set is smaller than --batch, train every step on all of it, each "
+                         "scene once, instead of drawing that many with replacement (default: draw). Why: "
+                         "eight draws from eight scenes leave about three out and repeat others, so each "
+                         "step's mean target moves, and the conv baseline's head stayed on the labels' mean "
+                         "for a whole run on one seed in three. Only there (run_table1.sh): the other rows "
+                         "fitted no better on the whole set, and FC at N = 8 ended on a loss spike "
+                         "(table1.md, \"The head's plateau\")")
     add_live_range_args(ap)
     ap.add_argument("--level-target", type=float, metavar="U",
                     help="hold each map's mean pre-tanh value (its level) at U by --level-weight (off by "
@@ -168,8 +187,8 @@ def main(argv=None) -> int:
     def batch(step: int) -> Batch:
         if net.loc is not None:
             net.loc.temperature = loop.anneal_factor(a, step)
-        n = min(a.batch, len(x))
-        idx = torch.arange(n) if a.fixed_batch else torch.randint(0, len(x), (n,), generator=gen)
+        idx = batch_indices(len(x), a.batch, gen, a.fixed_batch, a.whole_small_set)
+        n = len(idx)
         xb, yb = x[idx], y[idx]
         if a.decoy_prob > 0 or a.copy_prob > 0:
             xb, yb = paste_apples(xb, yb, meta["sprite"], size // meta["grid"], gen, a.decoy_prob, a.copy_prob,
