@@ -33,10 +33,10 @@ cell_args() {
     coord) args="--no-bf16 --prior-scale 30" ;;
     onehot) args="--no-bf16" ;;
   esac
-  # The conv baseline at N = 8 trains on all eight scenes every step: drawn with replacement,
-  # its regression head stayed on the labels' mean for a whole run on one seed in three
-  # (docs/experiments/table1.md, "The head's plateau"); the other rows keep the draws.
-  if [ "$n" = 8 ] && [ "$method" = conv ]; then args="$args --whole-small-set"; fi
+  # The conv baseline at N = 8 and 32 trains on the whole set every step: drawn with
+  # replacement, its regression head stayed on the labels' mean for a whole run on three seeds
+  # in five at N = 8 (docs/experiments/table1.md, "The head's plateau"); the other rows draw.
+  if [ "$n" != 4096 ] && [ "$method" = conv ]; then args="$args --whole-small-set"; fi
   if [ "$n" = 4096 ]; then
     case $method in
       onehot) args="$args --steps 4500 --decay-last 1500" ;;

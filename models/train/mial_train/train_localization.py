@@ -66,10 +66,10 @@ class Net(nn.Module):
 def batch_indices(n_set: int, batch: int, gen: torch.Generator, fixed: bool = False,
                   whole_small: bool = False) -> torch.Tensor:
     """The scenes of one step: min(batch, n_set) of them drawn with replacement, or the first
-    that many without drawing (`fixed`, or `whole_small` when the set is smaller than the
+    that many without drawing (`fixed`, or `whole_small` when the set is no larger than the
     batch: then every scene once). Nothing drawn leaves `gen` where it was."""
     n = min(batch, n_set)
-    if fixed or (whole_small and n_set < batch):
+    if fixed or (whole_small and n_set <= batch):
         return torch.arange(n)
     return torch.randint(0, n_set, (n,), generator=gen)
 
@@ -140,13 +140,13 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--fixed-batch", action=argparse.BooleanOptionalAction, default=False,
                     help="train every step on the same first --batch scenes (no sampling; ablation of batch composition)")
     ap.add_argument("--whole-small-set", action=argparse.BooleanOptionalAction, default=False,
-                    help="when the training set is smaller than --batch, train every step on all of it, each "
-                         "scene once, instead of drawing that many with replacement (default: draw). Why: "
-                         "eight draws from eight scenes leave about three out and repeat others, so each "
-                         "step's mean target moves, and the conv baseline's head stayed on the labels' mean "
-                         "for a whole run on one seed in three. Only there (run_table1.sh): the other rows "
-                         "fitted no better on the whole set, and FC at N = 8 ended on a loss spike "
-                         "(table1.md, \"The head's plateau\")")
+                    help="when the training set is no larger than --batch, train every step on all of it, "
+                         "each scene once, instead of drawing that many with replacement (default: draw). "
+                         "Why: eight draws from eight scenes leave about three out and repeat others, so "
+                         "each step's mean target moves, and the conv baseline's head stayed on the labels' "
+                         "mean for a whole run on three seeds in five at N = 8, one in three at N = 32. Only there "
+                         "(run_table1.sh): the other rows fitted no better on the whole set, and FC at "
+                         "N = 8 ended on a loss spike (table1.md, \"The head's plateau\")")
     add_live_range_args(ap)
     ap.add_argument("--level-target", type=float, metavar="U",
                     help="hold each map's mean pre-tanh value (its level) at U by --level-weight (off by "

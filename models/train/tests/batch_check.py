@@ -1,7 +1,7 @@
 """The localization trainer's batch indices (`batch_indices`): drawn with replacement by
 default, exactly as the loop drew them before `--whole-small-set` existed (so the committed
 cells that draw are unchanged), and with `--whole-small-set` every scene once per step when the
-set is smaller than the batch, the generator left untouched for the augmentations after it.
+set is no larger than the batch, the generator left untouched for the augmentations after it.
 
     cd models/train && python tests/batch_check.py
 
@@ -31,23 +31,23 @@ def main() -> int:
             want = torch.randint(0, n_set, (min(batch, n_set),), generator=theirs)
             got = batch_indices(n_set, batch, ours)
             check(torch.equal(got, want), f"drawn indices at N = {n_set} differ from torch.randint")
-    # Whole set: N = 8 < 32 is each scene once, and the generator has not moved.
-    gen = torch.Generator().manual_seed(3)
-    before = gen.get_state()
-    got = batch_indices(8, 32, gen, whole_small=True)
-    check(sorted(got.tolist()) == list(range(8)), f"whole set at N = 8 is {got.tolist()}, not each scene once")
-    check(torch.equal(gen.get_state(), before), "the whole set moved the generator")
-    # Only below the batch: at N = 32 and 4096 the option draws as before.
-    for n_set in (32, 4096):
+    # Whole set: N = 8 and 32 (no larger than the batch of 32) are each scene once, and the
+    # generator has not moved.
+    for n_set in (8, 32):
+        gen = torch.Generator().manual_seed(3)
+        before = gen.get_state()
+        got = batch_indices(n_set, 32, gen, whole_small=True)
+        check(sorted(got.tolist()) == list(range(n_set)), f"whole set at N = {n_set} is {got.tolist()}")
+        check(torch.equal(gen.get_state(), before), f"the whole set at N = {n_set} moved the generator")
+    # Only up to the batch: at N = 33 and 4096 the option draws as before.
+    for n_set in (33, 4096):
         a, b = torch.Generator().manual_seed(5), torch.Generator().manual_seed(5)
         check(torch.equal(batch_indices(n_set, 32, a, whole_small=True), batch_indices(n_set, 32, b)),
               f"--whole-small-set changed the draws at N = {n_set}")
-        drawn = batch_indices(n_set, 32, torch.Generator().manual_seed(5), whole_small=True)
-        check(len(set(drawn.tolist())) < 32 or n_set > 32, "N = 32 with the option did not draw")
     # --fixed-batch: the first scenes, at every size.
     check(torch.equal(batch_indices(4096, 32, torch.Generator(), fixed=True), torch.arange(32)),
           "--fixed-batch is not the first 32 scenes")
-    print("batch indices: drawn as before by default, each scene once below the batch with --whole-small-set")
+    print("batch indices: drawn as before by default, each scene once up to the batch with --whole-small-set")
     return 0
 
 
