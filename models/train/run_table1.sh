@@ -35,7 +35,8 @@ cell_args() {
   esac
   # The conv baseline at N = 8 and 32 trains on the whole set every step: drawn with
   # replacement, its regression head stayed on the labels' mean for a whole run on three seeds
-  # in five at N = 8 (docs/experiments/table1.md, "The head's plateau"); the other rows draw.
+  # in five at N = 8 and one in three at N = 32 (docs/experiments/table1.md, "The head's
+  # plateau"); the other rows draw.
   if [ "$n" != 4096 ] && [ "$method" = conv ]; then args="$args --whole-small-set"; fi
   if [ "$n" = 4096 ]; then
     case $method in
