@@ -60,7 +60,9 @@ def load(path: Path, modules: list[nn.Module], opt: torch.optim.Optimizer,
          generators: tuple[torch.Generator, ...]) -> int:
     """Restores the state `save` wrote into the modules, the optimiser and the generators;
     returns the step it was saved at. Fails naming the file when it does not fit this run."""
-    state = torch.load(path, weights_only=False)
+    # On the CPU whichever device saved it; the weights and Adam's moments go to the run's own
+    # (a GPU's checkpoint resumes on a machine without one, and the other way round).
+    state = torch.load(path, weights_only=False, map_location="cpu")
     if len(state["modules"]) != len(modules) or len(state["generators"]) != len(generators):
         raise SystemExit(f"{path}: saved by a run of another shape ({len(state['modules'])} modules, "
                          f"{len(state['generators'])} generators; this run has {len(modules)} and {len(generators)})")
@@ -73,7 +75,9 @@ def load(path: Path, modules: list[nn.Module], opt: torch.optim.Optimizer,
     for n, s in state["adam"].items():
         if n not in named:
             raise SystemExit(f"{path}: Adam state for {n}, which this run's network does not have")
-        opt.state[named[n]] = {k: v.clone() if torch.is_tensor(v) else v for k, v in s.items()}
+        # Adam keeps its step count on the CPU (unless capturable or fused); the moments beside the weight.
+        opt.state[named[n]] = {k: (v.clone() if k == "step" else v.to(named[n].device, copy=True))
+                               if torch.is_tensor(v) else v for k, v in s.items()}
     torch.set_rng_state(state["rng"])
     for g, s in zip(generators, state["generators"]):
         g.set_state(s)

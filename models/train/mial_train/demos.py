@@ -98,8 +98,11 @@ def f_corr(f: torch.Tensor, tgt: torch.Tensor) -> dict:
 
 
 def locate(vision, loc, x: torch.Tensor) -> torch.Tensor:
+    """f of the CPU frames x, 128 at a time on the vision's device (a GPU's while training), on
+    the CPU."""
+    at = next(vision.parameters()).device
     with torch.no_grad():
-        return torch.cat([(loc(vision(x[i:i + 128])) if loc is not None else vision(x[i:i + 128]))
+        return torch.cat([(loc(vision(x[i:i + 128].to(at))) if loc is not None else vision(x[i:i + 128].to(at))).cpu()
                           for i in range(0, len(x), 128)])
 
 

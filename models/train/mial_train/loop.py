@@ -260,9 +260,12 @@ def init_distributed(a) -> None:
         raise SystemExit(f"--device {a.device}: this PyTorch sees no CUDA GPU (torch.cuda.is_available() is "
                          "False); train with --device cpu, or install a CUDA build of PyTorch on a machine with one")
     if a.world > 1 and not dist.is_initialized():
-        dist.init_process_group("nccl" if a.device.startswith("cuda") else "gloo")
         if a.device.startswith("cuda"):
+            # One GPU a process, chosen before the group forms: NCCL's communicator takes the
+            # current device, which is otherwise cuda:0 in every process of the node.
             a.device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}"
+            torch.cuda.set_device(a.device)
+        dist.init_process_group("nccl" if a.device.startswith("cuda") else "gloo")
 
 
 def shard(a, idx: torch.Tensor) -> torch.Tensor:

@@ -212,7 +212,8 @@ class EndToEnd:
             # The held-out demonstrations' own actions: what a run can be judged by without
             # positions (the f error beside it is for the report).
             with torch.no_grad():
-                act = heads_loss(self.policy(self.policy_f(step, vf), held_out[1], one_hot_prev(held_out[2])), held_out[2])
+                vf_, c_, p_, k_ = (v.to(a.device) for v in (vf, held_out[1], one_hot_prev(held_out[2]), held_out[2]))
+                act = heads_loss(self.policy(self.policy_f(step, vf_), c_, p_), k_)
             self.trunk.train()
             msg += f" held-out |f - target| {float(err):.3f} action loss {float(act):.3f}"
         return msg

@@ -89,10 +89,12 @@ def load(data: Path, n: int | None = None):
 
 
 def accuracy(net: Net, x, y, size: int) -> float:
-    """The 8 px hit rate of the layer as exported (the softmax unsoftened)."""
+    """The 8 px hit rate of the layer as exported (the softmax unsoftened), on the CPU scenes
+    x, y wherever the net is (a chunk at a time on a GPU)."""
     net.eval()
+    at = next(net.parameters()).device
     with torch.no_grad(), exported_layer(net.loc):
-        f = torch.cat([net(x[i:i + 256]) for i in range(0, len(x), 256)])
+        f = torch.cat([net(x[i:i + 256].to(at)).cpu() for i in range(0, len(x), 256)])
     d = (f - y).abs() * size
     net.train()
     return float(((d[:, 0] < 8) & (d[:, 1] < 8)).float().mean())
