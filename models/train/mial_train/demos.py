@@ -101,9 +101,13 @@ def locate(vision, loc, x: torch.Tensor) -> torch.Tensor:
     """f of the CPU frames x, 128 at a time on the vision's device (a GPU's while training), on
     the CPU."""
     at = next(vision.parameters()).device
+
+    def chunk(xb: torch.Tensor) -> torch.Tensor:
+        out = vision(xb.to(at))
+        return (loc(out) if loc is not None else out).cpu()
+
     with torch.no_grad():
-        return torch.cat([(loc(vision(x[i:i + 128].to(at))) if loc is not None else vision(x[i:i + 128].to(at))).cpu()
-                          for i in range(0, len(x), 128)])
+        return torch.cat([chunk(x[i:i + 128]) for i in range(0, len(x), 128)])
 
 
 def locate_tracked(vision, loc, x: torch.Tensor, episode: np.ndarray) -> torch.Tensor:

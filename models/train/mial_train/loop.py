@@ -261,8 +261,8 @@ def init_distributed(a) -> None:
                          "False); train with --device cpu, or install a CUDA build of PyTorch on a machine with one")
     if a.world > 1 and not dist.is_initialized():
         if a.device.startswith("cuda"):
-            # One GPU a process, chosen before the group forms: NCCL's communicator takes the
-            # current device, which is otherwise cuda:0 in every process of the node.
+            # One GPU a process, chosen before the group forms: NCCL's communicator uses the
+            # current device, which PyTorch otherwise guesses from the rank (and warns).
             a.device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}"
             torch.cuda.set_device(a.device)
         dist.init_process_group("nccl" if a.device.startswith("cuda") else "gloo")
