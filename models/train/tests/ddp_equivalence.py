@@ -1,6 +1,7 @@
 """Two processes under torchrun (gloo, DistributedDataParallel) train the same weights as one
-process at the same global batch, for both trainers; and the imitation trainer's --score-gate
-at 0 is its plain warm-up, bit for bit.
+process at the same global batch, for both trainers, on options and on the committed recipes
+(Table I's, Table II's reach); and the imitation trainer's --score-gate at 0 is its plain
+warm-up, bit for bit.
 
     cd models/train && python tests/ddp_equivalence.py LOCALIZATION_DATA RECORDING
 
@@ -56,13 +57,20 @@ def main() -> int:
                                         "--table-shift-cells", "2", "--entropy-floor", "0.1", "--policy-first", "3",
                                         "--lr-policy-e2e", "3e-3", "--score-warmup", "2", "6", "--score-gate", "0.005",
                                         "--anneal-steps", "6", "--occlude", "4", "--occlude-prob", "0.5"]),
+        # The committed recipes as they are, but for the run's length and dropout.
+        ("mial_train.train_localization", ["--recipe", "recipes/table1.toml", "--method", "score", "--n-train", "64",
+                                           "--data", str(data), "--dropout", "0"]),
+        ("mial_train.train_imitation", ["--recipe", "recipes/il-paper-score-reach.toml", "--data", str(rec),
+                                        "--dropout", "0", "--policy-steps", "4", "--policy-first", "2",
+                                        "--trunk-warmup", "2", "--score-warmup", "2", "6", "--anneal-steps", "6",
+                                        "--occlude-at-f-from", "3"]),
     ]
     with tempfile.TemporaryDirectory() as d:
-        for module, args in jobs:
-            one, two = Path(d) / f"{module}-1", Path(d) / f"{module}-2"
+        for i, (module, args) in enumerate(jobs):
+            one, two = Path(d) / f"{module}-{i}-1", Path(d) / f"{module}-{i}-2"
             train(module, args + common, one, 1)
             train(module, args + common, two, 2)
-            compare(one, two, module)
+            compare(one, two, module + (f" under {args[1]}" if args[0] == "--recipe" else ""))
         # --score-gate 0 never holds the warm-up's clock: the run is the ungated one, bit for bit
         # (the gate's bookkeeping adds no draw from the random stream and no term to the loss).
         args = [x for x in jobs[1][1] if x not in ("--score-gate", "0.005")] + common
