@@ -32,6 +32,12 @@ from ddp_equivalence import weights  # noqa: E402
 from mial_train import loop, train_imitation, train_localization  # noqa: E402
 
 
+# On a machine with a GPU the same runs go to it, and the weights must agree to float rounding
+# that Adam's first steps may enlarge (TF32 off, so that matmuls and convolutions round as fp32).
+REAL = torch.cuda.is_available()
+TOLERANCE = 1e-2 if REAL else 0.0
+
+
 def refused(fn) -> bool:
     try:
         fn()
@@ -75,12 +81,6 @@ def cuda_allowed():
         yield
     finally:
         loop.init_distributed = real
-
-
-# On a machine with a GPU the same runs go to it, and the weights must agree to float rounding
-# that Adam's first steps may enlarge (TF32 off, so that matmuls and convolutions round as fp32).
-REAL = torch.cuda.is_available()
-TOLERANCE = 1e-2 if REAL else 0.0
 
 
 def run(main, argv: list[str], device: str) -> None:

@@ -95,8 +95,6 @@ class _Rules(TorchDispatchMode):
         cpu = [t for t in tensors if not isinstance(t, DeviceTensor) and t.dim() > 0]
         if func is aten.copy_.default:
             out_cuda = isinstance(args[0], DeviceTensor)  # copies cross devices, into dst's
-        elif func is aten._to_copy.default:
-            out_cuda = cuda if out_cuda is None else out_cuda
         elif cuda and cpu:
             raise RuntimeError(f"{func}: Expected all tensors to be on the same device, but found at least "
                                f"two devices, cuda:0 and cpu! (CPU tensor of shape {tuple(cpu[0].shape)})")
